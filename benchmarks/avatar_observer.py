@@ -33,7 +33,7 @@ def main():
     from skinrender.avatar.maps import avatar_maps
     from skinrender.avatar.perfusion import bake_perfusion
     from skinrender.avatar.render import render_avatar
-    from skinrender.observer import observe_video
+    from skinrender.analysis.observer import observe_video
 
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)

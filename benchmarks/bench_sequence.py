@@ -37,7 +37,7 @@ def _lut():
 
 
 def _frames(out: Path, idx):
-    from skinrender.render.exr import read_exr
+    from skinrender.io.exr import read_exr
 
     return np.stack([np.stack([read_exr(out / f"frame_{i:05d}.exr")[0][c] for c in "RGB"], -1) for i in idx])
 
@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("--anchors", default="0", help="comma-separated anchor pulse values of the fast path")
     a = ap.parse_args(argv)
 
-    from skinrender.pulse import make_pulse
+    from skinrender.physio.pulse import make_pulse
     from skinrender.render import skin_bsdf
     from skinrender.render.backend import mitsuba
     from skinrender.render.scene import CHART_SCENE, chart_overrides, load_scene, parse_resolution, scenes_dir

@@ -1,7 +1,7 @@
 """What rPPG networks trained on real people find in skinrender's animations of the astronaut photo.
 
 Prints, per condition and heart rate, the heart rate (BPM) and signal-quality index (SQI) that each open-rppg
-network reports on a 10 s, 30 fps lossless clip (8-bit dithered for the network, as skinrender.observer does).
+network reports on a 10 s, 30 fps lossless clip (8-bit dithered for the network, as skinrender.analysis.observer does).
 These are the figures quoted in the README; tests/test_observer.py asserts the default observer's.
 
     python benchmarks/observer_figures.py [--models EfficientPhys.rlap,FacePhys.rlap]
@@ -13,7 +13,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from skinrender.observer import DEFAULT_OBSERVER, observe_video
+from skinrender.analysis.observer import DEFAULT_OBSERVER, observe_video
 from skinrender.post.animate import AnimateOptions, animate
 
 CASES = [("original", None, None), ("baseline", 90, None), ("proposed", 60, None), ("proposed", 90, None),

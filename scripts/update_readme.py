@@ -1,7 +1,7 @@
 """Regenerate the README's colour-weight section from `skinrender weights --table`.
 
 The section between the markers below is the "Main table" and "Where the paper's weights hold and break" parts
-of the report that ``skinrender.weights.write_report`` writes (full look-up table), so the README's figures are
+of the report that ``skinrender.analysis.weights.write_report`` writes (full look-up table), so the README's figures are
 produced by the command, never typed in.  ``tests/test_readme.py`` fails when they drift apart.
 
     python scripts/update_readme.py          # rewrite README.md
@@ -21,7 +21,7 @@ README = Path(__file__).resolve().parent.parent / "README.md"
 
 
 def weights_section() -> str:
-    from skinrender.weights import write_report
+    from skinrender.analysis.weights import write_report
 
     with tempfile.TemporaryDirectory() as d:
         res = write_report(Path(d) / "report")

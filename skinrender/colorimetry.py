@@ -51,7 +51,7 @@ import functools
 
 import numpy as np
 
-from .errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = [
     "ILLUMINANTS",
@@ -66,6 +66,9 @@ __all__ = [
     "channel_response",
     "encode_srgb",
     "decode_srgb",
+    "BT709_LUMA",
+    "luma_bt709",
+    "angle_deg",
     "describe_pipeline",
 ]
 
@@ -222,22 +225,48 @@ def channel_response(reflectance, wavelength_nm, illuminant: str = "D65", sensor
     return R @ response_matrix(wl, illuminant, sensor)
 
 
-def encode_srgb(linear) -> np.ndarray:
+def encode_srgb(linear, *, clip: bool = True) -> np.ndarray:
     """sRGB transfer function (IEC 61966-2-1:1999): ``12.92 x`` for ``x <= 0.0031308``, else
-    ``1.055 x^(1/2.4) - 0.055``; values are clipped to [0, 1] first."""
-    import colour
+    ``1.055 x^(1/2.4) - 0.055``; the one sRGB encoding of the package.
 
-    x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
-    return np.asarray(colour.models.eotf_inverse_sRGB(x), dtype=np.float64)
+    ``clip`` (default): values are clipped to [0, 1] first; without it the curve is extended (linear below 0, the
+    power law above 1), for intermediate values that are clipped later. float32 input stays float32 (frame speed),
+    anything else is computed in float64. Equal to colour-science's ``eotf_inverse_sRGB`` on [0, 1]
+    (``tests/test_colorimetry.py``).
+    """
+    x = _float_array(linear)
+    if clip:
+        x = np.clip(x, 0.0, 1.0)
+    hi = 1.055 * np.maximum(x, 0.0031308) ** (1 / 2.4) - 0.055
+    return np.where(x <= 0.0031308, x * 12.92, hi).astype(x.dtype, copy=False)
 
 
-def decode_srgb(encoded) -> np.ndarray:
+def decode_srgb(encoded, *, clip: bool = True) -> np.ndarray:
     """Inverse of :func:`encode_srgb` (IEC 61966-2-1 EOTF): ``x / 12.92`` for ``x <= 0.04045``, else
-    ``((x + 0.055) / 1.055)^2.4``; values are clipped to [0, 1] first."""
-    import colour
+    ``((x + 0.055) / 1.055)^2.4``; ``clip`` and dtypes as in :func:`encode_srgb`. Equal to colour-science's
+    ``eotf_sRGB`` on [0, 1]."""
+    x = _float_array(encoded)
+    if clip:
+        x = np.clip(x, 0.0, 1.0)
+    hi = ((np.maximum(x, 0.04045) + 0.055) / 1.055) ** 2.4
+    return np.where(x <= 0.04045, x / 12.92, hi).astype(x.dtype, copy=False)
 
-    x = np.clip(np.asarray(encoded, dtype=np.float64), 0.0, 1.0)
-    return np.asarray(colour.models.eotf_sRGB(x), dtype=np.float64)
+
+def _float_array(v) -> np.ndarray:
+    a = np.asarray(v)
+    return a if a.dtype == np.float32 else a.astype(np.float64, copy=False)
+
+
+#: ITU-R BT.709-6 (2015) luma coefficients of R, G, B (the sRGB primaries' relative luminance, IEC 61966-2-1).
+BT709_LUMA = (0.2126, 0.7152, 0.0722)
+
+
+def luma_bt709(rgb) -> np.ndarray:
+    """``0.2126 R + 0.7152 G + 0.0722 B`` over the last axis (ITU-R BT.709-6); linear input gives relative luminance,
+    encoded input gives luma. float32 stays float32."""
+    a = _float_array(rgb)
+    return a[..., 0] * a.dtype.type(BT709_LUMA[0]) + a[..., 1] * a.dtype.type(BT709_LUMA[1]) + \
+        a[..., 2] * a.dtype.type(BT709_LUMA[2])
 
 
 def describe_pipeline(illuminant: str = "D65", sensor: str = "srgb") -> str:
@@ -249,3 +278,13 @@ def describe_pipeline(illuminant: str = "D65", sensor: str = "srgb") -> str:
                 f"{ill} white to D65 -> linear sRGB (IEC 61966-2-1 matrix); white = (1, 1, 1)")
     return (f"illuminant {ill}; raw camera RGB of {name} (colour-science NPL sensitivities), per-channel "
             f"white balance on a perfect white, no colour matrix; white = (1, 1, 1)")
+
+
+def angle_deg(a, b) -> float:
+    """Angle between two vectors in degrees, ``acos(a.b / (|a| |b|))``; NaN for a zero vector."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na == 0 or nb == 0 or not (np.isfinite(na) and np.isfinite(nb)):
+        return float("nan")
+    return float(np.degrees(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0))))

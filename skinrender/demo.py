@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import json_default, atomic_dir, check_output_path
-from .post.animate import AnimateOptions, animate
+from skinrender.io.atomic import json_default, atomic_dir, check_output_path
+from skinrender.post.animate import AnimateOptions, animate
 
 __all__ = ["run_demo", "DEMO_BPM"]
 
@@ -29,7 +29,7 @@ DEMO_CONDITIONS = ("original", "baseline", "proposed")
 
 
 def _side_by_side(paths, out: Path) -> None:
-    from .post.media import FrameWriter, open_source, read_video_frames
+    from skinrender.io.media import FrameWriter, open_source, read_video_frames
 
     srcs = [open_source(p) for p in paths]
     h, w = srcs[0].height, srcs[0].width
@@ -44,8 +44,8 @@ def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = Tr
     import imageio.v3 as iio
     import skimage.data
 
-    from .post.figures import scanline_figure
-    from .post.mask_figure import mask_heatmap_figure
+    from skinrender.post.figures import scanline_figure
+    from skinrender.post.mask_figure import mask_heatmap_figure
 
     out_dir = Path(out_dir)
     check_output_path(out_dir, overwrite)
@@ -81,7 +81,7 @@ def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = Tr
         print("  scanlines.png, mask_heatmap.png written")
 
         if observe:
-            from .observer import observe_video
+            from skinrender.analysis.observer import observe_video
 
             obs = {c: observe_video(tmp / f"{c}.mkv") for c in ("original", "proposed")}
             (tmp / "observer.json").write_text(json.dumps(obs, indent=2, default=json_default) + "\n")
@@ -90,7 +90,7 @@ def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = Tr
                 hr = r["heart_rate_bpm"]
                 print(f"  observer ({r['model']}) on {c}: {hr if hr is None else round(hr, 1)} BPM, SQI {r['sqi']:.2f}")
         if render:
-            from .render.cli import render_chart_demo
+            from skinrender.render.job import render_chart_demo
 
             summary["chart"] = {"folder": "chart", "frames": render_chart_demo(tmp / "chart", progress=progress)["n_frames"]}
             print("  chart/ rendered")

@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from skinrender.cli import main
+from skinrender.cli.main import main
 from skinrender.errors import NoFaceError, SkinrenderError
 from skinrender.post.animate import AnimateOptions, animate
 from skinrender.post.conditions import CONDITIONS, components
 from skinrender.post.masks import mask_from_file
-from skinrender.post.media import open_source, read_video_frames
+from skinrender.io.media import open_source, read_video_frames
 
 FAST = dict(duration_s=1.0, fps=10.0, mask="uniform")
 
@@ -123,7 +123,7 @@ def test_existing_output_refused(small_rgb_png, tmp_path):
 
 
 def test_interrupted_animation_leaves_nothing(small_rgb_png, tmp_path, monkeypatch):
-    from skinrender.post import media
+    from skinrender.io import media
 
     calls = {"n": 0}
     real = media.FrameWriter.write
@@ -183,8 +183,8 @@ def test_stimulus_set_on_the_astronaut(astronaut_png, tmp_path):
 
 
 def test_physical_colour_mode_is_relative_in_linear_light(astronaut_png, tmp_path):
-    """--color physical: C_lin' = C_lin (1 + r M p), r from the spectral skin model (skinrender.weights)."""
-    from skinrender.post.compose import srgb_to_linear
+    """--color physical: C_lin' = C_lin (1 + r M p), r from the spectral skin model (skinrender.analysis.weights)."""
+    from skinrender.colorimetry import decode_srgb as srgb_to_linear
 
     out = tmp_path / "phys.mkv"
     side = animate(astronaut_png, out, AnimateOptions(condition="proposed", color="physical", duration_s=1.0, fps=10.0,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -170,7 +169,7 @@ def test_texture_of_the_wrong_size_or_channels(bundle):
 
 
 def test_map_size_must_match_the_texture_or_a_power_of_two(bundle):
-    from skinrender.render.exr import write_exr
+    from skinrender.io.exr import write_exr
 
     write_exr(bundle.parent / "m.exr", {"Y": np.full((20, 30), 0.1, np.float32)})
     write_exr(bundle.parent / "half.exr", {"Y": np.full((32, 32), 0.1, np.float32)})
@@ -181,7 +180,7 @@ def test_map_size_must_match_the_texture_or_a_power_of_two(bundle):
 
 
 def test_nan_or_out_of_range_in_a_map(bundle):
-    from skinrender.render.exr import write_exr
+    from skinrender.io.exr import write_exr
 
     a = np.full((64, 64), 0.02, np.float32)
     a[3, 4] = np.nan
@@ -240,7 +239,7 @@ def test_guess_length_unit():
 
 
 def test_cli_exit_status(bundle, capsys):
-    from skinrender.avatar.cli import add_avatar_parsers
+    from skinrender.cli.avatar import add_avatar_parsers
 
     ap = argparse.ArgumentParser()
     add_avatar_parsers(ap.add_subparsers())

@@ -29,7 +29,7 @@ def fast_lut():
 
 
 def _write_map(path, arr):
-    from skinrender.render.exr import write_exr
+    from skinrender.io.exr import write_exr
 
     write_exr(path, {"Y": np.asarray(arr, np.float32)})
 
@@ -86,7 +86,7 @@ def sphere_render(sphere_bundle, fast_lut, tmp_path_factory):
 
 
 def _frames(out: Path, sidecar):
-    from skinrender.render.exr import read_exr
+    from skinrender.io.exr import read_exr
 
     return np.stack([np.stack([c["R"], c["G"], c["B"]], -1)
                      for c, _ in (read_exr(out / f["file"]) for f in sidecar["frames"])])
@@ -179,7 +179,7 @@ def test_render_avatar_writes_sequence_preview_and_aovs(sphere_render):
 
 
 def test_pulse_darkens_skin_and_leaves_non_skin_alone(sphere_render):
-    from skinrender.render.exr import read_exr
+    from skinrender.io.exr import read_exr
 
     out, r = sphere_render
     side = r["sidecar"]
@@ -214,7 +214,7 @@ def test_render_avatar_resumes_and_refuses_a_different_sequence(sphere_render, s
 
 
 def test_cli_render_avatar(sphere_bundle, fast_lut, tmp_path, capsys):
-    from skinrender.cli import main
+    from skinrender.cli.main import main
 
     cam = tmp_path / "cam.json"
     cam.write_text(json.dumps({"yaw_deg": 20, "pitch_deg": 10}))
@@ -272,7 +272,7 @@ def james_bundle(fast_lut, tmp_path_factory):
 @pytest.mark.slow
 def test_render_avatar_on_the_scan_at_low_resolution(james_bundle, tmp_path):
     from skinrender.avatar.render import render_avatar
-    from skinrender.render.exr import read_exr
+    from skinrender.io.exr import read_exr
 
     out = tmp_path / "james"
     r = render_avatar(james_bundle, out, frames=6, fps=6, bpm=60, spp=4, resolution=(64, 64), progress=False,
@@ -313,7 +313,7 @@ def observer_clips(james_bundle, tmp_path_factory):
 @pytest.mark.parametrize("bpm", [60, 90, 120])
 def test_observer_finds_the_rendered_rate(observer_clips, bpm):
     """open-rppg's EfficientPhys (trained on real people, RLAP) on the lossless preview of the rendered scan."""
-    from skinrender.observer import observe_video
+    from skinrender.analysis.observer import observe_video
 
     r = observe_video(observer_clips[(bpm, None)])
     assert r["heart_rate_bpm"] == pytest.approx(bpm, abs=2.0), r
@@ -322,7 +322,7 @@ def test_observer_finds_the_rendered_rate(observer_clips, bpm):
 
 @pytest.mark.slow
 def test_observer_finds_no_pulse_without_blood_flow(observer_clips):
-    from skinrender.observer import observe_video
+    from skinrender.analysis.observer import observe_video
 
     r = observe_video(observer_clips[(90, 0.0)])
     assert r["sqi"] < LOW_SQI, r

@@ -41,7 +41,7 @@ def test_unknown_variant():
 
 
 def test_render_command_reports_bad_variant(tmp_path, capsys):
-    from skinrender.cli import main
+    from skinrender.cli.main import main
 
     from pathlib import Path
 

@@ -90,6 +90,30 @@ def test_names_and_errors():
 
 
 def test_numpy_modules_do_not_import_mitsuba():
-    code = ("import sys, skinrender.colorimetry, skinrender.weights; "
+    code = ("import sys, skinrender.colorimetry, skinrender.analysis.weights; "
             "assert 'mitsuba' not in sys.modules and 'drjit' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_srgb_transfer_is_iec_61966_2_1_and_matches_colour_science():
+    """The package's one sRGB transfer: IEC 61966-2-1 (sRGB 0.5 is linear 0.21404), equal to colour-science's."""
+    import colour
+
+    from skinrender.colorimetry import decode_srgb, encode_srgb
+
+    v = np.linspace(0, 1, 1001)
+    np.testing.assert_allclose(decode_srgb(v), colour.models.eotf_sRGB(v), atol=1e-12)
+    np.testing.assert_allclose(encode_srgb(v), colour.models.eotf_inverse_sRGB(v), atol=1e-12)
+    np.testing.assert_allclose(encode_srgb(decode_srgb(v)), v, atol=1e-12)
+    assert float(decode_srgb(0.5)) == pytest.approx(0.21404, abs=1e-5)
+    f32 = np.linspace(0, 1, 11, dtype=np.float32)
+    assert encode_srgb(f32).dtype == np.float32 and decode_srgb(f32).dtype == np.float32
+    # unclipped: the curve continues above 1 and linearly below 0
+    assert float(encode_srgb(2.0, clip=False)) > 1.0 and float(decode_srgb(-0.1, clip=False)) == pytest.approx(-0.1 / 12.92)
+
+
+def test_luma_bt709():
+    from skinrender.colorimetry import luma_bt709
+
+    assert float(luma_bt709([1.0, 1.0, 1.0])) == pytest.approx(1.0)      # ITU-R BT.709-6: coefficients sum to 1
+    assert float(luma_bt709([0.0, 1.0, 0.0])) == pytest.approx(0.7152)

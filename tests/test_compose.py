@@ -11,10 +11,8 @@ from skinrender.post.compose import (
     compose,
     gamma_for_green_percent,
     green_percent_for_gamma,
-    linear_to_srgb,
-    srgb_to_linear,
 )
-from skinrender.post.media import quantize
+from skinrender.io.media import quantize
 
 
 def _synthetic():
@@ -62,10 +60,6 @@ def test_linear_space_differs_and_inverts():
     frame, mask = _synthetic()
     lin = Composer(mask, color.proposed_weights(), 0.15, space="linear").apply(frame, 0.0)
     np.testing.assert_allclose(lin, frame, atol=1e-3)
-    v = np.linspace(0, 1, 11)
-    np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(v)), v, atol=1e-12)
-    # IEC 61966-2-1: sRGB 0.5 is linear 0.21404
-    assert srgb_to_linear(np.array(0.5)) == pytest.approx(0.21404, abs=1e-5)
 
 
 def test_green_percent_round_trip():

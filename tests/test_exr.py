@@ -1,10 +1,10 @@
-"""skinrender.render.exr: multichannel EXR round trip with exact header attributes."""
+"""skinrender.io.exr: multichannel EXR round trip with exact header attributes."""
 
 import numpy as np
 import pytest
 
 from skinrender.errors import SkinrenderError
-from skinrender.render.exr import read_exr, write_exr
+from skinrender.io.exr import read_exr, write_exr
 
 
 def test_round_trip_channels_and_attributes_exact(tmp_path):

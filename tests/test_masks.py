@@ -374,7 +374,7 @@ def test_skin_mask_survives_jpeg(astronaut, tmp_path):
     """A JPEG of the same photo: clipped black pixels (the collar) must not become the blue channel's mode."""
     import imageio.v3 as iio
 
-    from skinrender.post.media import open_source
+    from skinrender.io.media import open_source
 
     p = tmp_path / "astronaut.jpg"
     iio.imwrite(p, (astronaut * 255).round().astype(np.uint8), quality=90)

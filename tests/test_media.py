@@ -1,13 +1,12 @@
 """Outputs that keep a sub-code-value pulse; inputs with clear errors."""
 
-import warnings
 
 import imageio.v3 as iio
 import numpy as np
 import pytest
 
 from skinrender.errors import SkinrenderError
-from skinrender.post.media import FrameWriter, LossWarning, open_source, quantize, read_image_array, read_video_frames
+from skinrender.io.media import FrameWriter, LossWarning, open_source, quantize, read_image_array, read_video_frames
 
 
 def _frames(n=4, h=24, w=32):

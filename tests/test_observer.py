@@ -7,10 +7,9 @@ unanimated clip it must report a low signal-quality index (SQI, open-rppg's
 autocorrelation measure in [0, 1]).
 """
 
-import numpy as np
 import pytest
 
-from skinrender.observer import observe_video
+from skinrender.analysis.observer import observe_video
 from skinrender.post.animate import AnimateOptions, animate
 
 pytestmark = pytest.mark.slow

@@ -1,4 +1,4 @@
-"""Tests of skinrender.pulse: template, synthesis, HRV/RSA, sine baseline, recordings."""
+"""Tests of skinrender.physio.pulse: template, synthesis, HRV/RSA, sine baseline, recordings."""
 
 import importlib.util
 import json
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skinrender import pulse as P
+from skinrender.physio import pulse as P
 from skinrender.errors import SkinrenderError
 
 REPO = Path(__file__).resolve().parents[1]

@@ -60,7 +60,7 @@ def sine(n, fps=30.0, bpm=72.0):
 
 
 def frames(out, n, chans="RGB"):
-    from skinrender.render.exr import read_exr
+    from skinrender.io.exr import read_exr
 
     return np.stack([np.stack([read_exr(out / f"frame_{i:05d}.exr")[0][c] for c in chans], -1) for i in range(n)])
 
@@ -68,7 +68,7 @@ def frames(out, n, chans="RGB"):
 # --------------------------------------------------------------------------- metadata
 
 def test_sidecar_and_frame_attributes(mi, tmp_path):
-    from skinrender.render.exr import read_exr
+    from skinrender.io.exr import read_exr
     from skinrender.render.sequence import render_sequence
 
     pulse = sine(5)
@@ -257,8 +257,8 @@ def _patch_means(video, mask):
 
 
 def test_chart_patches_pulse_at_the_heart_rate_and_darken_at_systole(mi, skin, tmp_path):
-    from skinrender.pulse import make_pulse
-    from skinrender.render.exr import read_exr
+    from skinrender.physio.pulse import make_pulse
+    from skinrender.io.exr import read_exr
     from skinrender.render.sequence import render_sequence
 
     fps, bpm, n = 15.0, 72.0, 60  # 4 s: frequency bins of 0.25 Hz; 72 BPM = 1.2 Hz
@@ -287,7 +287,7 @@ def test_chart_patches_pulse_at_the_heart_rate_and_darken_at_systole(mi, skin, t
 
 
 def test_chart_fast_path_matches_exact(mi, skin, tmp_path):
-    from skinrender.pulse import make_pulse
+    from skinrender.physio.pulse import make_pulse
     from skinrender.render.sequence import render_sequence
 
     n, fps = 8, 8.0
@@ -312,7 +312,8 @@ def test_chart_melanin_defaults_are_the_fitzpatrick_table():
 def test_render_cli_and_demo(mi, skin, tmp_path, capsys):
     import argparse
 
-    from skinrender.render.cli import add_render_parser, render_chart_demo
+    from skinrender.cli.render import add_render_parser
+    from skinrender.render.job import render_chart_demo
     from skinrender.render.scene import CHART_SCENE, scenes_dir
 
     ap = argparse.ArgumentParser()

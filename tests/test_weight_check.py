@@ -1,4 +1,4 @@
-"""Image space vs model space: the rendered chart's pulse colour vs skinrender.weights, and vs eqs. (1)-(3)."""
+"""Image space vs model space: the rendered chart's pulse colour vs skinrender.analysis.weights, and vs eqs. (1)-(3)."""
 
 import numpy as np
 import pytest
@@ -8,7 +8,7 @@ pytestmark = pytest.mark.render
 
 @pytest.fixture(scope="module")
 def check():
-    from skinrender.render.weight_check import rendered_weight_check
+    from skinrender.analysis.weight_check import rendered_weight_check
 
     return rendered_weight_check(resolution=(96, 64), spp=16, seed=3)
 
@@ -32,7 +32,7 @@ def test_paper_weights_error_grows_with_melanin(check):
 
 def test_avatar_check_on_a_small_bundle(tmp_path):
     """The avatar variant of the check runs on a rendered bundle and finds the paper's triple off the physics."""
-    from skinrender.render.weight_check import rendered_avatar_weight_check
+    from skinrender.analysis.weight_check import rendered_avatar_weight_check
     from tests.test_avatar_render import make_sphere_bundle
 
     bundle = make_sphere_bundle(tmp_path / "sphere")

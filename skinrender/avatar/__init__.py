@@ -9,8 +9,8 @@
 Numpy/trimesh only at import; Mitsuba is imported by :func:`.mesh.to_mitsuba_mesh` when called.
 """
 
-from .bundle import Bundle, Problem, Report, load_bundle, make_bundle, validate_bundle
-from .mesh import MeshData, load_mesh, to_mitsuba_mesh
+from skinrender.avatar.bundle import Bundle, Problem, Report, load_bundle, make_bundle, validate_bundle
+from skinrender.avatar.mesh import MeshData, load_mesh, to_mitsuba_mesh
 
 __all__ = ["Bundle", "Problem", "Report", "load_bundle", "make_bundle", "validate_bundle", "MeshData",
            "load_mesh", "to_mitsuba_mesh"]

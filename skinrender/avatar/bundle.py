@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkinrenderError
-from .mesh import LENGTH_UNIT_M, MESH_SUFFIXES, MeshData, load_mesh
+from skinrender.errors import SkinrenderError
+from skinrender.avatar.mesh import LENGTH_UNIT_M, MESH_SUFFIXES, MeshData, load_mesh
 
 __all__ = ["SCHEMA_VERSION", "MAP_NAMES", "MAP_RATIO_EXPONENTS", "TEXTURE_SIDE_RANGE", "schema_path",
            "load_schema", "Problem", "Report", "Bundle", "validate_bundle", "validate_bundle_data",
@@ -140,7 +140,7 @@ def read_map(path: str | os.PathLike, channel: str | None = None) -> np.ndarray:
     if not p.is_file():
         raise SkinrenderError(f"map '{p}' not found")
     if p.suffix.lower() == ".exr":
-        from ..render.exr import read_exr
+        from skinrender.io.exr import read_exr
 
         chans, _ = read_exr(p)
         if channel is None:
@@ -255,7 +255,7 @@ def validate_bundle_data(data, folder: str | os.PathLike, report: Report | None 
             report.add("$.texture.path", str(exc))
     ill = data["texture"].get("capture_illuminant")
     if ill is not None:
-        from ..colorimetry import illuminant_name
+        from skinrender.colorimetry import illuminant_name
 
         try:
             illuminant_name(ill)
@@ -408,8 +408,8 @@ def make_bundle(mesh: str | os.PathLike, texture: str | os.PathLike | None = Non
     ``provenance.make_bundle``).  The bundle is validated before it is written; an existing ``out``
     is replaced only with ``overwrite``.
     """
-    from ..atomic import check_output_path, write_json_atomic
-    from .mesh import load_trimesh
+    from skinrender.io.atomic import check_output_path, write_json_atomic
+    from skinrender.avatar.mesh import load_trimesh
 
     mesh = Path(mesh)
     if not mesh.is_file():

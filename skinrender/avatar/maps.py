@@ -56,11 +56,11 @@ import json
 import os
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkinrenderError
+from skinrender.colorimetry import BT709_LUMA
+from skinrender.errors import SkinrenderError
 
 __all__ = ["SKIN_CB_RANGE", "SKIN_CR_RANGE", "MIN_SKIN_LIGHTNESS", "CHI2_2DOF_99", "srgb_to_ycbcr",
            "linear_srgb_to_lab", "skin_mask", "ColourTable", "model_colour_table", "fit_chromophores",
@@ -210,7 +210,7 @@ def skin_mask(texture, coverage: np.ndarray | None = None) -> tuple[np.ndarray, 
 
 
 def _decode(rgb01):
-    from ..colorimetry import decode_srgb
+    from skinrender.colorimetry import decode_srgb
 
     return decode_srgb(rgb01)
 
@@ -246,8 +246,8 @@ def model_colour_table(lut, illuminant: str = "D65", so2: float | None = None) -
     ``rgb[m, b] = R_d(lambda, m, b, so2) @ K(illuminant)`` with ``K`` from
     :func:`skinrender.colorimetry.response_matrix` (sensor ``srgb``); so2 is interpolated linearly.
     """
-    from ..colorimetry import response_matrix
-    from ..optics.layers import DEFAULT_SO2
+    from skinrender.colorimetry import response_matrix
+    from skinrender.optics.layers import DEFAULT_SO2
 
     so2 = DEFAULT_SO2 if so2 is None else float(so2)
     if not lut.so2[0] <= so2 <= lut.so2[-1]:
@@ -324,7 +324,7 @@ def fit_chromophores(texel_linear: np.ndarray, table: ColourTable, *, scale_rgb=
     if scale_rgb is None:
         rng = np.random.default_rng(seed)
         sample = lab_t[rng.choice(t.shape[0], size=min(n_sample, t.shape[0]), replace=False)]
-        lum = np.array([0.2126, 0.7152, 0.0722])          # Rec. 709 / sRGB luminance weights (IEC 61966-2-1)
+        lum = np.asarray(BT709_LUMA)
         k_ref = np.median(t @ lum) / max(np.median(rgb_nodes @ lum), 1e-6)
         scale_rgb = fit_capture_scale(sample, rgb_nodes, k_ref)
     s = np.asarray(scale_rgb, dtype=np.float64).reshape(3)
@@ -406,7 +406,7 @@ def chromophore_maps(texture, lut, *, illuminant: str = "D65", coverage: np.ndar
     H, W = mask.shape
     lin = _decode(rgb)
     t_skin = lin[sel]
-    lum = np.array([0.2126, 0.7152, 0.0722])      # Rec. 709 / sRGB luminance weights (IEC 61966-2-1)
+    lum = np.asarray(BT709_LUMA)
     log_S = np.zeros((H, W))
     sigma = max(1.0, H / 40.0)
     n_iter = max(1, int(shading_iterations)) if shading else 1
@@ -462,11 +462,11 @@ def avatar_maps(bundle_path: str | os.PathLike, *, illuminant: str | None = None
     :func:`chromophore_maps`.  Refuses to replace
     existing map files or map entries unless ``overwrite``.  Returns the fit summary.
     """
-    from ..atomic import write_json_atomic
-    from ..colorimetry import illuminant_name
-    from ..render.exr import write_exr
-    from .bundle import load_bundle
-    from .mesh import rasterise_uv
+    from skinrender.io.atomic import write_json_atomic
+    from skinrender.colorimetry import illuminant_name
+    from skinrender.io.exr import write_exr
+    from skinrender.avatar.bundle import load_bundle
+    from skinrender.avatar.mesh import rasterise_uv
 
     if not (0 < scale <= 1 and float(np.log2(scale)).is_integer()):
         raise SkinrenderError(f"scale must be 1, 1/2, 1/4, ... (a power of two <= 1), got {scale}")
@@ -482,7 +482,7 @@ def avatar_maps(bundle_path: str | os.PathLike, *, illuminant: str | None = None
                                   "to replace it")
         targets[name] = (rel, p)
     if lut is None:
-        from ..optics.lut import load_lut
+        from skinrender.optics.lut import load_lut
 
         lut = load_lut()
     texture = resize_texture(bundle.load_texture(), scale)

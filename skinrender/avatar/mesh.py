@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["LENGTH_UNIT_M", "UP_AXES", "MESH_SUFFIXES", "MeshData", "up_axis_rotation", "load_trimesh",
            "mesh_data_from_trimesh", "load_mesh", "non_manifold_edge_count", "uv_to_pixel",
@@ -261,7 +261,7 @@ def to_mitsuba_mesh(mesh: MeshData, name: str = "avatar", bsdf=None, variant: st
     ``bsdf``: an optional Mitsuba BSDF object to attach.  Mitsuba is imported here only, through
     :func:`skinrender.render.backend.mitsuba` (``variant`` as there).
     """
-    from ..render.backend import mitsuba
+    from skinrender.render.backend import mitsuba
 
     mi = mitsuba(variant)
     props = mi.Properties()

@@ -62,7 +62,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["DEFAULT_VIEWS_DEG", "DEFAULT_VIEW_RESOLUTION", "AMBIENT", "FACE_FILL", "VISIBILITY_TOLERANCE_M",
            "W_FULL", "VIEW_MASK_DEFAULTS", "PinholeView", "look_at", "texel_points", "face_frame", "orbit_view", "RayCaster", "render_view",
@@ -96,7 +96,7 @@ def texel_points(mesh, width: int, height: int):
     ``covered`` (H, W) bool; ``P`` (H, W, 3) float64 metres; ``n`` (H, W, 3) unit normals
     (barycentric interpolation of the vertex normals, normalised); zeros where not covered.
     """
-    from .mesh import rasterise_uv
+    from skinrender.avatar.mesh import rasterise_uv
 
     face_index, bary = rasterise_uv(mesh, width, height)
     covered = face_index >= 0
@@ -206,8 +206,8 @@ class RayCaster:
     """Mitsuba ray casts against the avatar mesh (any variant; no BSDF involved)."""
 
     def __init__(self, mesh, variant: str | None = None):
-        from ..render.backend import mitsuba
-        from .mesh import to_mitsuba_mesh
+        from skinrender.render.backend import mitsuba
+        from skinrender.avatar.mesh import to_mitsuba_mesh
 
         self.mi = mi = mitsuba(variant)
         self.scene = mi.load_dict({"type": "scene", "avatar": to_mitsuba_mesh(mesh, "avatar", variant=variant)})
@@ -360,11 +360,11 @@ def bake_perfusion(bundle, *, views=DEFAULT_VIEWS_DEG, resolution: int = DEFAULT
     with ``figure``, ``<stem>.perfusion.png`` next to the bundle and references the map from it; refuses to
     replace an existing perfusion map unless ``overwrite``.
     """
-    from ..atomic import write_json_atomic
-    from ..post.masks import _box_feather, learned_mask
-    from ..render.exr import write_exr
-    from .bundle import Bundle, load_bundle
-    from .maps import resize_texture, skin_mask
+    from skinrender.io.atomic import write_json_atomic
+    from skinrender.post.masks import _box_feather, learned_mask
+    from skinrender.io.exr import write_exr
+    from skinrender.avatar.bundle import Bundle, load_bundle
+    from skinrender.avatar.maps import resize_texture, skin_mask
 
     t0 = time.perf_counter()
     bundle = bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
@@ -459,8 +459,8 @@ def perfusion_figure(path: str | os.PathLike, pictures, perf: np.ndarray, textur
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..atomic import atomic_path
-    from .maps import resize_texture
+    from skinrender.io.atomic import atomic_path
+    from skinrender.avatar.maps import resize_texture
 
     n = max(1, len(pictures))
     fig = plt.figure(figsize=(2.4 * max(n, 3), 6.6), dpi=110)

@@ -44,7 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkinrenderError
+from skinrender.colorimetry import luma_bt709
+from skinrender.errors import SkinrenderError
 
 __all__ = ["CAMERA_PRESETS", "LIGHT_PRESETS", "CAMERA_FILL", "PREVIEW_WHITE", "PREVIEW_PERCENTILE",
            "REQUIRED_MAPS", "face_centre", "camera_view", "light_parameters", "avatar_overrides",
@@ -81,8 +82,8 @@ def _direction(yaw_deg: float, pitch_deg: float) -> np.ndarray:
 def face_centre(mesh, skin: np.ndarray | None) -> tuple[np.ndarray, float]:
     """Centre and radius (m) of the face: :func:`skinrender.avatar.perfusion.face_frame` of the vertices whose UV
     falls on skin (skin mask > 0.5, nearest texel), else of all vertices."""
-    from .mesh import uv_to_pixel
-    from .perfusion import face_frame
+    from skinrender.avatar.mesh import uv_to_pixel
+    from skinrender.avatar.perfusion import face_frame
 
     pts = None
     if skin is not None:
@@ -97,7 +98,7 @@ def face_centre(mesh, skin: np.ndarray | None) -> tuple[np.ndarray, float]:
 
 def camera_view(spec, centre, radius_m: float, width: int, height: int):
     """A :class:`~skinrender.avatar.perfusion.PinholeView` from a preset name, a JSON file path or a dict."""
-    from .perfusion import look_at, orbit_view
+    from skinrender.avatar.perfusion import look_at, orbit_view
 
     if isinstance(spec, (str, os.PathLike)) and str(spec) in CAMERA_PRESETS:
         yaw, pitch = CAMERA_PRESETS[str(spec)]
@@ -164,8 +165,8 @@ def light_parameters(preset: str, centre) -> dict:
 
 
 def _mesh_ply(bundle, mesh, out_dir: Path) -> Path:
-    from ..atomic import atomic_path
-    from .mesh import to_mitsuba_mesh
+    from skinrender.io.atomic import atomic_path
+    from skinrender.avatar.mesh import to_mitsuba_mesh
 
     h = hashlib.sha256(bundle.mesh_path.read_bytes())
     h.update(f"{bundle.length_unit}|{bundle.up_axis}".encode())
@@ -183,7 +184,8 @@ def avatar_overrides(bundle, out_dir: Path, *, camera="front", light: str = "stu
 
     Returns ``(overrides, info)``.
     """
-    from ..render.skin_bsdf import DEFAULT_AMPLITUDE, DEFAULT_SO2
+    from skinrender.optics.layers import DEFAULT_SO2
+    from skinrender.physio.blood import DEFAULT_AMPLITUDE
 
     missing = [m for m in REQUIRED_MAPS if m not in bundle.map_paths]
     if missing:
@@ -230,7 +232,7 @@ def avatar_overrides(bundle, out_dir: Path, *, camera="front", light: str = "stu
 
 def exposure_for(rgb: np.ndarray, hit: np.ndarray) -> float:
     """``PREVIEW_WHITE / P99.5(Y)`` over the pixels that see the avatar (all pixels when none)."""
-    y = rgb[..., 0] * 0.2126 + rgb[..., 1] * 0.7152 + rgb[..., 2] * 0.0722   # ITU-R BT.709 luminance
+    y = luma_bt709(rgb)   # ITU-R BT.709 relative luminance of linear RGB
     sel = y[hit] if hit.any() else y.ravel()
     ref = float(np.percentile(sel, PREVIEW_PERCENTILE)) if sel.size else 0.0
     if not (math.isfinite(ref) and ref > 0):
@@ -240,13 +242,13 @@ def exposure_for(rgb: np.ndarray, hit: np.ndarray) -> float:
 
 def tone_map(rgb: np.ndarray, exposure: float) -> np.ndarray:
     """Linear sRGB -> sRGB-encoded code values 0..255 (float32): ``255 encode_srgb(clip(e rgb, 0, 1))``."""
-    from ..colorimetry import encode_srgb
+    from skinrender.colorimetry import encode_srgb
 
     return (255.0 * encode_srgb(np.clip(rgb * np.float32(exposure), 0.0, 1.0))).astype(np.float32)
 
 
 def _sample_map(arr: np.ndarray, U: np.ndarray, V: np.ndarray) -> np.ndarray:
-    from .perfusion import _bilinear
+    from skinrender.avatar.perfusion import _bilinear
 
     h, w = arr.shape
     return _bilinear(arr.astype(np.float64), np.mod(U * w, w) - 0.5, np.mod(V * h, h) - 0.5).astype(np.float32)
@@ -254,8 +256,8 @@ def _sample_map(arr: np.ndarray, U: np.ndarray, V: np.ndarray) -> np.ndarray:
 
 def write_preview(out_dir, sidecar: dict, bundle=None, *, fps: float) -> dict:
     """Write ``preview.mkv`` (and ``aovs.exr`` when ``bundle`` is given) for a finished sequence."""
-    from ..post.media import FrameWriter
-    from ..render.exr import read_exr, write_exr
+    from skinrender.io.media import FrameWriter
+    from skinrender.io.exr import read_exr, write_exr
 
     out_dir = Path(out_dir)
     first, _ = read_exr(out_dir / sidecar["frames"][0]["file"])
@@ -292,21 +294,21 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
     """Render a bundle (module docstring) into ``out_dir``; returns the ``avatar_render.json`` record
     (with the sequence sidecar under ``"sequence"`` and ``seconds_setup/render/writing``).
 
-    ``pulse``: a ready :class:`skinrender.pulse.Pulse` (else ``make_pulse(waveform, t, bpm)``).
+    ``pulse``: a ready :class:`skinrender.physio.pulse.Pulse` (else ``make_pulse(waveform, t, bpm)``).
     """
-    from ..atomic import write_json_atomic
-    from ..pulse import make_pulse
-    from ..render.cli import _positive_float, _positive_int
-    from ..render.scene import parse_resolution, scenes_dir
-    from ..render.sequence import render_sequence
-    from .bundle import load_bundle
+    from skinrender.io.atomic import write_json_atomic
+    from skinrender.physio.pulse import make_pulse
+    from skinrender.checks import positive_float, positive_int
+    from skinrender.render.scene import parse_resolution, scenes_dir
+    from skinrender.render.sequence import render_sequence
+    from skinrender.avatar.bundle import load_bundle
 
     t0 = time.perf_counter()
     bundle = load_bundle(bundle_path)          # refuses an unusable bundle before anything is written
-    frames = _positive_int("frames", frames)
-    fps = _positive_float("fps", fps)
-    bpm = _positive_float("bpm", bpm)
-    spp = _positive_int("spp", spp)
+    frames = positive_int("frames", frames)
+    fps = positive_float("fps", fps)
+    bpm = positive_float("bpm", bpm)
+    spp = positive_int("spp", spp)
     w, h = resolution if isinstance(resolution, tuple) else parse_resolution(resolution)
     if mode not in ("fast", "exact"):
         raise SkinrenderError(f"unknown mode '{mode}'; use 'fast' or 'exact'")
@@ -339,7 +341,7 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
     t2 = time.perf_counter()
     record = {"format": "skinrender.avatar_render/1", **info, "fps": fps, "mode": mode, "spp": spp,
               "resolution": [w, h], "n_frames": sidecar["n_frames"], "sequence": "sequence.json"}
-    from ..render import skin_bsdf
+    from skinrender.render import skin_bsdf
 
     lut = skin_bsdf.get_default_lut()
     lut_hash = getattr(lut, "params", {}).get("lut_hash") if lut is not None else None

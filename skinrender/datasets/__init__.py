@@ -3,6 +3,6 @@
 - :mod:`skinrender.datasets.hemoglobin`: Prahl's molar extinction of HbO2 and Hb.
 """
 
-from .hemoglobin import HemoglobinExtinction, hemoglobin_molar_extinction, load_hemoglobin_extinction
+from skinrender.datasets.hemoglobin import HemoglobinExtinction, hemoglobin_molar_extinction, load_hemoglobin_extinction
 
 __all__ = ["HemoglobinExtinction", "hemoglobin_molar_extinction", "load_hemoglobin_extinction"]

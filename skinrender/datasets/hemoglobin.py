@@ -31,7 +31,7 @@ from importlib import resources
 
 import numpy as np
 
-from ..errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["HemoglobinExtinction", "load_hemoglobin_extinction", "hemoglobin_molar_extinction", "REFERENCE"]
 

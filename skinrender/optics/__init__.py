@@ -9,9 +9,9 @@
   and by the colour-weight analysis (``skinrender build-lut``).
 """
 
-from .layers import (DEFAULT_BLOOD_FRACTION, DEFAULT_SO2, FITZPATRICK_MELANIN, SkinLayerModel, skin_reflectance,
+from skinrender.optics.layers import (DEFAULT_BLOOD_FRACTION, DEFAULT_SO2, FITZPATRICK_MELANIN, SkinLayerModel, skin_reflectance,
                      skin_rt)
-from .lut import SkinLUT, build_lut, default_lut_path, load_lut
+from skinrender.optics.lut import SkinLUT, build_lut, default_lut_path, load_lut
 
 __all__ = ["SkinLUT", "build_lut", "load_lut", "default_lut_path", "skin_reflectance", "skin_rt",
            "SkinLayerModel", "FITZPATRICK_MELANIN", "DEFAULT_BLOOD_FRACTION", "DEFAULT_SO2"]

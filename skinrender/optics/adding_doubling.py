@@ -49,7 +49,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from ..errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["Quadrature", "quadrature", "Slab", "SlabRT", "layer_matrices", "add_layers", "slab_rt",
            "optical_slab"]

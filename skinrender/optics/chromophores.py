@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..datasets.hemoglobin import hemoglobin_molar_extinction
-from ..errors import SkinrenderError
+from skinrender.datasets.hemoglobin import hemoglobin_molar_extinction
+from skinrender.errors import SkinrenderError
 
 __all__ = [
     "LN10_PRAHL", "HEMOGLOBIN_MOLAR_MASS_G_PER_MOL", "WHOLE_BLOOD_HEMOGLOBIN_G_PER_L",

@@ -31,9 +31,9 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from ..errors import SkinrenderError
-from . import chromophores as ch
-from .adding_doubling import (SlabRT, _boundary_arrays, _config_a, _config_b, layer_matrices, optical_slab,
+from skinrender.errors import SkinrenderError
+from skinrender.optics import chromophores as ch
+from skinrender.optics.adding_doubling import (SlabRT, _boundary_arrays, _config_a, _config_b, layer_matrices, optical_slab,
                               quadrature, slab_rt)
 
 __all__ = [

@@ -39,9 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ..errors import SkinrenderError
-from .layers import (DEFAULT_BLOOD_FRACTION, DEFAULT_MODEL, DEFAULT_SO2, FITZPATRICK_MELANIN, MODEL_VERSION,
+from skinrender.io.atomic import atomic_path
+from skinrender.errors import SkinrenderError
+from skinrender.optics.layers import (DEFAULT_BLOOD_FRACTION, DEFAULT_MODEL, DEFAULT_SO2, FITZPATRICK_MELANIN, MODEL_VERSION,
                      SkinLayerModel, _combine_normal, _dermis_reflection, _epidermis_under_air, skin_reflectance,
                      specular_reflectance_normal)
 

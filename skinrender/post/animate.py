@@ -1,11 +1,11 @@
 """End-to-end photo/video animation: ``skinrender animate``.
 
 Pipeline (McDuff & Nowara 2021, Fig. 3): choose the condition's components,
-synthesise ``p(t)`` (:mod:`skinrender.pulse`), build the mask
+synthesise ``p(t)`` (:mod:`skinrender.physio.pulse`), build the mask
 (:mod:`skinrender.post.masks`), pick the colour weights
 (:mod:`skinrender.post.color`), compose each frame with eqs. (1)-(3)
 (:mod:`skinrender.post.compose`) and stream the frames into a writer that keeps
-the sub-code-value signal (:mod:`skinrender.post.media`).  Every output gets a
+the sub-code-value signal (:mod:`skinrender.io.media`).  Every output gets a
 ground-truth sidecar and its mask; nothing appears under the final names until
 all of it is complete.
 """
@@ -21,13 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..atomic import json_default, _tmp_name, check_output_path
-from ..errors import SkinrenderError
-from . import color as color_mod
-from .compose import PAPER_GAMMA, Composer, gamma_for_green_percent, green_percent_for_gamma
-from .conditions import components
-from .media import FrameWriter, Source, open_source
+from skinrender import __version__
+from skinrender.io.atomic import json_default, _tmp_name, check_output_path
+from skinrender.errors import SkinrenderError
+from skinrender.post import color as color_mod
+from skinrender.post.compose import PAPER_GAMMA, Composer, gamma_for_green_percent, green_percent_for_gamma
+from skinrender.post.conditions import components
+from skinrender.io.media import FrameWriter, Source, open_source
 
 __all__ = ["AnimateOptions", "animate", "companion_paths", "build_components"]
 
@@ -80,7 +80,7 @@ def companion_paths(output: Path) -> tuple[Path, Path]:
 
 
 def _frame_times(src: Source, opts: AnimateOptions) -> np.ndarray:
-    from ..pulse import frame_times
+    from skinrender.physio.pulse import frame_times
 
     if src.kind == "image":
         return frame_times(opts.duration_s, opts.fps)
@@ -89,8 +89,8 @@ def _frame_times(src: Source, opts: AnimateOptions) -> np.ndarray:
 
 def build_components(src: Source, opts: AnimateOptions, comp: dict, t_s: np.ndarray):
     """Pulse, mask and colour of one condition (the slow parts, separated for reuse)."""
-    from ..pulse import make_pulse
-    from .masks import make_mask
+    from skinrender.physio.pulse import make_pulse
+    from skinrender.post.masks import make_mask
 
     if comp["waveform"].lower().endswith(".csv"):
         pulse = make_pulse(comp["waveform"], t_s, opts.heart_rate_bpm)
@@ -100,7 +100,7 @@ def build_components(src: Source, opts: AnimateOptions, comp: dict, t_s: np.ndar
     image01 = src.first_frame / np.float32(255.0)
     mask, mask_info = make_mask(comp["mask"], image01)
     if comp["color"].strip().lower() == "physical":
-        from .physical import physical_gain
+        from skinrender.post.physical import physical_gain
 
         weights, color_info = physical_gain(src.first_frame, mask, opts)
     else:
@@ -147,7 +147,7 @@ def animate(input_path, output_path, opts: AnimateOptions | None = None, *, prog
     comp = components(opts.condition, waveform=opts.waveform, mask=opts.mask, color=opts.color)
 
     if comp is None:  # original: unchanged frames, still with a sidecar
-        from ..pulse import HR_MAX_BPM, HR_MIN_BPM
+        from skinrender.physio.pulse import HR_MAX_BPM, HR_MIN_BPM
 
         if not HR_MIN_BPM <= opts.heart_rate_bpm <= HR_MAX_BPM:
             raise SkinrenderError(f"--bpm must be within {HR_MIN_BPM}-{HR_MAX_BPM}, got {opts.heart_rate_bpm}")
@@ -186,7 +186,7 @@ def animate(input_path, output_path, opts: AnimateOptions | None = None, *, prog
     if comp is None:
         composer = None
     elif color_info.get("form") == "relative-linear":
-        from .physical import RelativeComposer
+        from skinrender.post.physical import RelativeComposer
 
         composer = RelativeComposer(mask, weights, color_info["scale"])
     else:
@@ -242,7 +242,7 @@ def animate(input_path, output_path, opts: AnimateOptions | None = None, *, prog
                 "timing_s": {"setup": t_setup, "compose": t_compose, "encode_write": t_encode},
                 "versions": _versions(),
             }
-            from .masks import save_mask_png16
+            from skinrender.post.masks import save_mask_png16
 
             if output.suffix:
                 tmp_side, tmp_mask = _tmp_name(sidecar_path), _tmp_name(mask_path)

@@ -29,7 +29,8 @@ import math
 
 import numpy as np
 
-from ..errors import SkinrenderError
+from skinrender.datasets.published import PAPER_SIGNAL_STRENGTHS, PAPER_WEIGHTS
+from skinrender.errors import SkinrenderError
 
 __all__ = [
     "PAPER_SIGNAL_STRENGTHS",
@@ -38,15 +39,6 @@ __all__ = [
     "baseline_weights",
     "parse_color",
 ]
-
-#: Pulse signal strength per R, G, B channel reported by [Lin2014] and used by
-#: [McDuff2021] Sec. "Color Space": a unit-length vector (0.39^2+0.70^2+0.60^2 = 1.0021).
-PAPER_SIGNAL_STRENGTHS = (0.39, 0.70, 0.60)
-
-#: The weights as printed in [McDuff2021] eqs. (1)-(3): the strengths divided by
-#: their sum (1.69) and rounded to two decimals.
-PAPER_WEIGHTS = (0.23, 0.41, 0.36)
-
 
 def proposed_weights() -> np.ndarray:
     """The paper's weights (0.23, 0.41, 0.36), exactly as in eqs. (1)-(3)."""

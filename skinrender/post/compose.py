@@ -11,7 +11,7 @@ The paper leaves the units open; skinrender fixes them as follows (also in the R
   augments video frames as stored) adds the change to sRGB-encoded values;
   ``space="linear"`` decodes to linear light (IEC 61966-2-1), adds, re-encodes.
 * ``M`` -- the perfusion mask in [0, 1] (1 = strongest perfusion).
-* ``Pulse_t = -p(t)`` -- ``p`` is the blood-volume pulse of :mod:`skinrender.pulse`
+* ``Pulse_t = -p(t)`` -- ``p`` is the blood-volume pulse of :mod:`skinrender.physio.pulse`
   (systole positive, zero mean, unit standard deviation).  More blood absorbs
   more light (hemoglobin), so the camera's intensity signal is the *negated*
   blood-volume pulse: skin gets darker at systole.  The weights ``w`` are the
@@ -39,12 +39,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SkinrenderError
+from skinrender.colorimetry import decode_srgb, encode_srgb
+from skinrender.errors import SkinrenderError
 
 __all__ = [
     "PAPER_GAMMA",
-    "srgb_to_linear",
-    "linear_to_srgb",
     "Composer",
     "compose",
     "gamma_for_green_percent",
@@ -57,18 +56,6 @@ PAPER_GAMMA = 0.15
 
 _CODE_MAX = 255.0
 _TILE_ROWS = 32  # rows per tile: keeps the per-tile temporary in cache (see benchmarks/bench_compose.py)
-
-
-def srgb_to_linear(v: np.ndarray) -> np.ndarray:
-    """IEC 61966-2-1 sRGB decoding of values in [0, 1] (float64/float32 preserved)."""
-    v = np.asarray(v)
-    return np.where(v <= 0.04045, v / 12.92, ((np.clip(v, 0.04045, None) + 0.055) / 1.055) ** 2.4).astype(v.dtype, copy=False)
-
-
-def linear_to_srgb(v: np.ndarray) -> np.ndarray:
-    """IEC 61966-2-1 sRGB encoding of linear values in [0, 1]."""
-    v = np.asarray(v)
-    return np.where(v <= 0.0031308, v * 12.92, 1.055 * np.clip(v, 0.0031308, None) ** (1 / 2.4) - 0.055).astype(v.dtype, copy=False)
 
 
 class Composer:
@@ -116,9 +103,9 @@ class Composer:
         if frame.shape != self.gain.shape:
             raise SkinrenderError(f"frame shape {frame.shape} does not match the mask shape {self.gain.shape}")
         if self.space == "linear":
-            lin = srgb_to_linear(frame.astype(np.float32) / _CODE_MAX) * _CODE_MAX
+            lin = decode_srgb(frame.astype(np.float32) / _CODE_MAX, clip=False) * _CODE_MAX
             res = lin + np.float32(pulse_t) * self.gain
-            return linear_to_srgb(np.clip(res, 0, None) / _CODE_MAX) * _CODE_MAX
+            return encode_srgb(np.clip(res, 0, None) / _CODE_MAX, clip=False) * _CODE_MAX
         if frame.dtype != np.float32:
             frame = frame.astype(np.float32)
         if out is None:

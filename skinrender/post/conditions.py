@@ -14,7 +14,7 @@ ablation study, Sec. "Ablation").  *Original* leaves the frames unchanged.
 
 from __future__ import annotations
 
-from ..errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["CONDITIONS", "PAPER_HEART_RATES_BPM", "components"]
 

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import NoFaceError, SkinrenderError
+from skinrender.errors import NoFaceError, SkinrenderError
 
 __all__ = [
     "KEYPOINT_NAMES",

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
+from skinrender.io.atomic import atomic_path
 
 __all__ = ["scanline", "scanline_figure"]
 

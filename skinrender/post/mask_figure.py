@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path, check_output_path
-from ..errors import SkinrenderError
-from .face import Face, check_rgb_image, detect_face
+from skinrender.io.atomic import atomic_path, check_output_path
+from skinrender.errors import SkinrenderError
+from skinrender.post.face import Face, check_rgb_image, detect_face
 
 __all__ = ["mask_heatmap_figure", "layer_comparison_figure", "region_masks", "region_means"]
 
@@ -159,7 +159,7 @@ def layer_comparison_figure(
     forehead + cheeks divided by the mean at eyes + brows + mouth, and the final
     mask's region means.
     """
-    from .masks import LAYERS, LEARNED_DEFAULTS, learned_mask_stages
+    from skinrender.post.masks import LAYERS, LEARNED_DEFAULTS, learned_mask_stages
 
     img = check_rgb_image(image)
     p = _check_png(path, overwrite)

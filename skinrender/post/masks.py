@@ -30,9 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ..errors import SkinrenderError
-from .face import Face, check_rgb_image, detect_face
+from skinrender.io.atomic import atomic_path
+from skinrender.colorimetry import luma_bt709
+from skinrender.errors import SkinrenderError
+from skinrender.post.face import Face, check_rgb_image, detect_face
 
 __all__ = [
     "LAYERS",
@@ -541,11 +542,6 @@ def learned_mask(
 # --------------------------------------------------------------------------- files
 
 
-def _luma709(rgb: np.ndarray) -> np.ndarray:
-    # ITU-R BT.709-6 luma coefficients, applied to the encoded values.
-    return rgb[..., 0] * 0.2126 + rgb[..., 1] * 0.7152 + rgb[..., 2] * 0.0722
-
-
 _CV2_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg")
 
 
@@ -598,7 +594,7 @@ def _read_mask_array(p: Path) -> np.ndarray:
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[..., 0]
     if a.ndim == 3 and a.shape[2] in (3, 4):
-        a = _luma709(a[..., :3])
+        a = luma_bt709(a[..., :3])
     if a.ndim != 2:
         raise SkinrenderError(f"mask file '{p}' must hold a 2-D greyscale image, got shape {a.shape}")
     if not np.isfinite(a).all():

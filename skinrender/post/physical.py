@@ -3,7 +3,7 @@ r"""The physical colour mode of the photo animation: ``--color physical``.
 The paper adds one triple, ``gamma * (0.23, 0.41, 0.36) * M * Pulse``, to every skin alike.  The spectral skin
 model (:mod:`skinrender.optics`, the same look-up table as the Mitsuba BSDF) says instead that a pulse changes
 each channel **relatively**, by an amount that depends on the skin, the light and the sensor
-(:func:`skinrender.weights.pulsatile_colour`).  This mode applies that form, per pixel, in linear light:
+(:func:`skinrender.optics.skin_colour.pulsatile_colour`).  This mode applies that form, per pixel, in linear light:
 
 .. math::
 
@@ -15,7 +15,7 @@ the mask and ``s`` a scale (1 by default; ``--green-pp-percent`` sets it so the 
 percent peak-to-peak at ``M = 1``).  The photo's sRGB values are decoded (IEC 61966-2-1), changed and re-encoded.
 
 With ``--skin-type auto`` the melanin is estimated from the photo's mask-weighted mean skin colour through the same
-model (:func:`skinrender.weights.estimate_melanin`).  The signature ``r / |r|`` for light skin in daylight agrees
+model (:func:`skinrender.optics.skin_colour.estimate_melanin`).  The signature ``r / |r|`` for light skin in daylight agrees
 with the blood-volume-pulse signature that rPPG measures on real cameras (de Haan & van Leest 2014, PBV
 (0.33, 0.77, 0.53)) to about 13 degrees for the sRGB observer and 9 degrees for the Nikon sensor
 (``tests/test_weights.py``).
@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SkinrenderError
-from .compose import linear_to_srgb, srgb_to_linear
+from skinrender.errors import SkinrenderError
+from skinrender.colorimetry import decode_srgb, encode_srgb
 
 __all__ = ["physical_gain", "RelativeComposer"]
 
@@ -35,7 +35,7 @@ _CODE_MAX = np.float32(255.0)
 
 def physical_gain(first_frame_code: np.ndarray, mask: np.ndarray, opts) -> tuple[np.ndarray, dict]:
     """Relative per-channel change ``r`` (3,) for the photo's skin, light and sensor, and its record."""
-    from ..weights import estimate_melanin, melanin_of, pulsatile_colour
+    from skinrender.optics.skin_colour import estimate_melanin, melanin_of, pulsatile_colour
 
     skin = str(getattr(opts, "skin_type", "auto") or "auto")
     fit = None
@@ -89,8 +89,8 @@ class RelativeComposer:
             raise SkinrenderError(f"frame shape {frame.shape} does not match the mask shape {self.gain.shape}")
         key = id(frame)
         if self._lin_cache is None or self._lin_cache[0] != key:  # a still photo decodes once
-            self._lin_cache = (key, srgb_to_linear(np.clip(frame, 0, 255) / _CODE_MAX))
+            self._lin_cache = (key, decode_srgb(np.clip(frame, 0, 255) / _CODE_MAX))
         lin = self._lin_cache[1]
         p = np.float32(-pulse_t)
         res = lin * (np.float32(1.0) + p * self.gain)
-        return linear_to_srgb(np.clip(res, 0, 1)) * _CODE_MAX
+        return encode_srgb(res) * _CODE_MAX

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..atomic import atomic_dir, check_output_path, write_json_atomic
-from .animate import AnimateOptions, animate
-from .conditions import CONDITIONS, PAPER_HEART_RATES_BPM
+from skinrender.io.atomic import atomic_dir, check_output_path, write_json_atomic
+from skinrender.post.animate import AnimateOptions, animate
+from skinrender.post.conditions import CONDITIONS, PAPER_HEART_RATES_BPM
 
 __all__ = ["write_stimuli"]
 

@@ -18,7 +18,7 @@ import re
 import shutil
 from pathlib import Path
 
-from ..errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["find_libllvm", "choose_variant", "set_variant", "mitsuba", "MIN_LLVM_MAJOR", "VARIANTS"]
 

@@ -36,8 +36,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import SkinrenderError
-from .backend import mitsuba
+from skinrender.errors import SkinrenderError
+from skinrender.render.backend import mitsuba
 
 __all__ = ["register_integrators", "render_pulse_derivative", "make_integrator", "PRB_FWD"]
 

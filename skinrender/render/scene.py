@@ -24,7 +24,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
-from ..errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["load_scene", "scene_defaults", "referenced_files", "check_referenced_files", "chart_overrides",
            "CHART_SCENE", "HEAD_TEMPLATE", "scenes_dir", "register_plugins", "parse_resolution"]
@@ -99,20 +99,20 @@ def check_referenced_files(path: str | os.PathLike, **overrides: Any) -> None:
 
 def register_plugins() -> None:
     """Register ``prb_fwd`` and, if that module is present, the ``skin`` BSDF."""
-    from .backend import current_variant
-    from .integrator import register_integrators
+    from skinrender.render.backend import current_variant
+    from skinrender.render.integrator import register_integrators
 
     register_integrators()
     try:
-        from .skin_bsdf import register_skin_bsdf
+        from skinrender.render.skin_bsdf import register_skin_bsdf
     except ImportError:  # the skin BSDF is optional for scenes that do not use it
         return
-    from . import skin_bsdf
+    from skinrender.render import skin_bsdf
 
     if skin_bsdf.get_default_lut() is None:
         # First use on a fresh machine: build the cached spectral LUT (about a minute, with a progress bar)
         # rather than failing; `skinrender build-lut` rebuilds it on demand.
-        from ..optics.lut import load_lut
+        from skinrender.optics.lut import load_lut
 
         skin_bsdf.set_default_lut(load_lut(build_if_missing=True))
     register_skin_bsdf(variant=current_variant())  # keep the variant already chosen
@@ -125,7 +125,7 @@ def load_scene(path: str | os.PathLike, *, variant: str | None = None, **overrid
     an unknown parameter, an unknown variant or missing libLLVM, or any scene
     Mitsuba refuses (with Mitsuba's message).
     """
-    from .backend import choose_variant, mitsuba
+    from skinrender.render.backend import choose_variant, mitsuba
 
     choose_variant(variant)  # unknown variant / missing libLLVM -> SkinrenderError before any work
     path = Path(path)
@@ -154,7 +154,7 @@ def chart_overrides() -> dict[str, float]:
     same published values, are used then).
     """
     try:
-        from ..optics.lut import FITZPATRICK_MELANIN
+        from skinrender.optics.lut import FITZPATRICK_MELANIN
     except ImportError:
         return {}
     if isinstance(FITZPATRICK_MELANIN, dict):

@@ -62,9 +62,9 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ..atomic import json_default, write_json_atomic
-from ..errors import SkinrenderError
-from .exr import read_exr, write_exr
+from skinrender.io.atomic import json_default, write_json_atomic
+from skinrender.errors import SkinrenderError
+from skinrender.io.exr import read_exr, write_exr
 
 __all__ = [
     "PulseDrive", "render_sequence", "synthesize_frame", "AOV_NAMES", "SIDECAR", "frame_name",
@@ -148,7 +148,7 @@ def _pulse_arrays(pulse) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t_s = np.asarray(pulse.t_s, np.float64).ravel()
         value = np.asarray(pulse.value, np.float64).ravel()
     except AttributeError as exc:
-        raise SkinrenderError("the pulse must have t_s and value arrays (skinrender.pulse.make_pulse)") from exc
+        raise SkinrenderError("the pulse must have t_s and value arrays (skinrender.physio.pulse.make_pulse)") from exc
     if t_s.size == 0:
         raise SkinrenderError("the pulse has no samples: ask for at least one frame (--frames N with N >= 1)")
     if t_s.shape != value.shape:
@@ -189,7 +189,7 @@ def set_pulse(mi, dr, params, drives: Sequence[PulseDrive], p: float) -> None:
 
 def sequence_integrator(scene):
     """``prb_fwd`` with the scene integrator's ``max_depth`` and Russian roulette disabled."""
-    from .integrator import make_integrator
+    from skinrender.render.integrator import make_integrator
 
     max_depth = int(getattr(scene.integrator(), "max_depth", 8))
     if max_depth > 64:  # -1 (infinite) maps to 2**32 - 1
@@ -387,14 +387,14 @@ def render_sequence(
     ``scene_or_path``: a loaded ``mi.Scene`` or a scene XML path (loaded with
     :func:`skinrender.render.scene.load_scene` and ``scene_overrides``).
     ``pulse``: an object with ``t_s``, ``value`` (unitless, systole positive)
-    and ``heart_rate_bpm`` (e.g. :func:`skinrender.pulse.make_pulse`).
+    and ``heart_rate_bpm`` (e.g. :func:`skinrender.physio.pulse.make_pulse`).
     ``keys``: parameters to drive (default: every traversed ``*.pulse`` key).
     ``mode``: ``"fast"`` (anchors + forward derivative) or ``"exact"``.
     ``on_frame(index)`` is called after each frame is on disk and recorded.
     """
     from tqdm.auto import tqdm
 
-    from .backend import mitsuba
+    from skinrender.render.backend import mitsuba
 
     if mode not in ("fast", "exact"):
         raise SkinrenderError(f"unknown mode '{mode}'; use 'fast' or 'exact'")
@@ -413,7 +413,7 @@ def render_sequence(
     import drjit as dr
 
     if isinstance(scene_or_path, (str, os.PathLike)):
-        from .scene import load_scene
+        from skinrender.render.scene import load_scene
 
         scene_path = Path(scene_or_path)
         scene = load_scene(scene_path, variant=variant, **dict(scene_overrides or {}))
@@ -467,7 +467,7 @@ def render_sequence(
 
     anchor_imgs: dict[float, tuple[np.ndarray, np.ndarray]] = {}
     if mode == "fast":
-        from .integrator import render_pulse_derivative
+        from skinrender.render.integrator import render_pulse_derivative
 
         for a in anchors:
             anchor_imgs[a] = render_pulse_derivative(

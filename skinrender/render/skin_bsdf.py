@@ -111,8 +111,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import SkinrenderError
-from ..optics import layers as _layers
+from skinrender.errors import SkinrenderError
+from skinrender.physio.blood import DEFAULT_AMPLITUDE, DEFAULT_SO2_ARTERIAL, K_MIN, effective_blood_so2
+from skinrender.optics import layers as _layers
 
 __all__ = [
     "PLUGIN_NAME",
@@ -124,13 +125,10 @@ __all__ = [
     "hemispherical_fresnel",
     "pack_lut",
     "PackedLUT",
-    "effective_blood_so2",
     "spectrum_tables",
     "DEFAULT_ETA",
     "DEFAULT_ROUGHNESS",
     "DEFAULT_SO2",
-    "DEFAULT_SO2_ARTERIAL",
-    "DEFAULT_AMPLITUDE",
     "DEFAULT_MELANIN",
     "DEFAULT_BLOOD",
     "DIFFUSE_SAMPLING_ALBEDO",
@@ -159,24 +157,6 @@ DEFAULT_ROUGHNESS = 0.35
 #: BSDF and the colour analysis cannot drift apart.
 DEFAULT_SO2 = _layers.DEFAULT_SO2
 
-#: Oxygen saturation of the pulsatile (arterial) blood: 97 %, Guyton & Hall
-#: (2016), ch. 41 (normal arterial PO2 95 mmHg).
-DEFAULT_SO2_ARTERIAL = 0.97
-
-#: Relative change of dermal blood volume per unit pulse.  skinrender's pulse
-#: ``p(t)`` has unit standard deviation (:mod:`skinrender.pulse`; the data
-#: waveform spans about 3.7 std peak to peak), so 0.01 makes dermal blood swing
-#: about 3.7 % peak to peak.  A modelling choice, calibrated on the observable:
-#: remote-PPG pulse amplitudes on faces are a fraction of a percent of the pixel
-#: value (W. Verkruysse, L. O. Svaasand, J. S. Nelson, "Remote plethysmographic
-#: imaging using ambient light", Opt. Express 16 (2008) 21434;
-#: ../shared/DESIGN-NOTES.md).  With the project LUT this gives a peak-to-peak
-#: change of the linear green of light skin under D65 of about 1.1 %, 0.5 % of
-#: the sRGB-encoded value (``skinrender weights``).  Volumetric blood change is the
-#: classical PPG model (J. Allen, "Photoplethysmography and its application in
-#: clinical physiological measurement", Physiol. Meas. 28 (2007) R1).
-DEFAULT_AMPLITUDE = 0.01
-
 #: Default epidermal melanosome volume fraction: Fitzpatrick type I of the skin model
 #: (``skinrender.optics.layers.FITZPATRICK_MELANIN``, after Jacques 2013).
 DEFAULT_MELANIN = _layers.FITZPATRICK_MELANIN["I"]
@@ -189,9 +169,6 @@ DEFAULT_BLOOD = _layers.DEFAULT_BLOOD_FRACTION
 #: P(specular) = F_s(mu_i) / (F_s(mu_i) + (1 - F_s(mu_i)) * 0.5).  Affects only
 #: variance, never the expected value (the pdf is the same mixture).
 DIFFUSE_SAMPLING_ALBEDO = 0.5
-
-#: Lower bound of k = amplitude * perfusion * pulse (blood may not vanish).
-_K_MIN = -0.99
 
 #: Default kernel representation of the LUT (see :class:`PackedLUT`): "fast" or "exact".
 _LUT_MODE = "fast"
@@ -233,19 +210,6 @@ def hemispherical_fresnel(eta: float, n: int = 256) -> float:
     x, w = np.polynomial.legendre.leggauss(n)
     mu = 0.5 * (x + 1.0)
     return float(np.sum(w * 0.5 * 2.0 * fresnel_dielectric(mu, eta) * mu))
-
-
-def effective_blood_so2(blood_0, so2_0, perfusion, pulse, amplitude=DEFAULT_AMPLITUDE,
-                        so2_arterial=DEFAULT_SO2_ARTERIAL):
-    """numpy reference of the pulse model used in the kernel.
-
-    ``k = max(amplitude * perfusion * pulse, -0.99)``, ``blood = blood_0 (1 + k)``,
-    ``so2 = (so2_0 + k so2_arterial) / (1 + k)`` clipped to [0, 1].
-    """
-    k = np.maximum(np.asarray(amplitude) * perfusion * pulse, _K_MIN)
-    blood = np.asarray(blood_0) * (1.0 + k)
-    so2 = np.clip((so2_0 + k * so2_arterial) / (1.0 + k), 0.0, 1.0)
-    return blood, so2
 
 
 _AXES = ("wavelength_nm", "melanin_fraction", "blood_fraction", "so2")
@@ -476,7 +440,7 @@ def get_default_lut():
 
 def _load_lut_file(path) -> Any:
     try:
-        from ..optics.lut import load_lut
+        from skinrender.optics.lut import load_lut
     except ImportError as exc:  # pragma: no cover - depends on the checkout
         raise SkinrenderError(
             "skin BSDF: skinrender.optics.lut is not available; pass a SkinLUT-like object "
@@ -669,7 +633,7 @@ def _make_class(mi, dr):
             blood_0 = self.blood.eval_1(si, active)
             so2_0 = self.so2.eval_1(si, active)
             perfusion = self.perfusion.eval_1(si, active)
-            k = dr.maximum(self.amplitude * perfusion * self.pulse, _K_MIN)
+            k = dr.maximum(self.amplitude * perfusion * self.pulse, K_MIN)
             blood = blood_0 * (1.0 + k)
             so2 = dr.clip((so2_0 + k * self.so2_arterial) / (1.0 + k), 0.0, 1.0)
             return melanin, blood, so2
@@ -934,7 +898,7 @@ def register_skin_bsdf(lut=None, variant: str | None = None):
     ``skinrender.optics.lut.load_lut()``).  ``variant``: passed to
     :func:`skinrender.render.backend.set_variant` (None: its automatic choice).
     """
-    from .backend import set_variant
+    from skinrender.render.backend import set_variant
 
     mi = set_variant(variant)
     import drjit as dr
@@ -952,7 +916,7 @@ def register_skin_bsdf(lut=None, variant: str | None = None):
 def is_registered(variant: str | None = None) -> bool:
     """Whether :func:`register_skin_bsdf` ran for ``variant`` (default: the current one)."""
     if variant is None:
-        from .backend import current_variant
+        from skinrender.render.backend import current_variant
 
         variant = current_variant()
     return variant in _registered

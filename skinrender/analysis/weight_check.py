@@ -12,7 +12,7 @@ with the paper's ``w = (0.23, 0.41, 0.36)``.  The direction of the prediction is
 **angle** between ``dI`` and ``w`` measures the colour error; for the **magnitude** one gamma is fitted by least
 squares over all skin pixels of all patches (the paper uses one gamma for everyone), and the relative magnitude
 error per patch shows what a single additive triple gets wrong per skin type.  The same figures from the model
-alone (:func:`skinrender.weights.pulsatile_colour`, same LUT, blood, so2 and amplitude) are reported next to them:
+alone (:func:`skinrender.optics.skin_colour.pulsatile_colour`, same LUT, blood, so2 and amplitude) are reported next to them:
 for these flat patches they must agree.
 """
 
@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkinrenderError
+from skinrender.colorimetry import encode_srgb
+from skinrender.errors import SkinrenderError
 
 __all__ = ["rendered_weight_check"]
 
@@ -35,20 +36,14 @@ def _angle(a, b) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def _encode(v):
-    from ..post.compose import linear_to_srgb
-
-    return linear_to_srgb(np.clip(v, 0, 1))
-
-
 def rendered_weight_check(*, resolution=(120, 80), spp: int = 64, seed: int = 5, pulse_low: float = -1.0,
                           pulse_high: float = 1.0, variant: str | None = None) -> dict:
     """Render the chart at two pulse values and compare the colour change with eqs. (1)-(3); see module doc."""
-    from ..optics.layers import FITZPATRICK_MELANIN
-    from ..weights import pulsatile_colour
-    from .backend import mitsuba
-    from .scene import CHART_SCENE, chart_overrides, load_scene, scene_defaults, scenes_dir
-    from .sequence import find_pulse_keys, pulse_drives, render_aovs, sequence_integrator, set_pulse
+    from skinrender.optics.layers import FITZPATRICK_MELANIN
+    from skinrender.optics.skin_colour import pulsatile_colour
+    from skinrender.render.backend import mitsuba
+    from skinrender.render.scene import CHART_SCENE, chart_overrides, load_scene, scene_defaults, scenes_dir
+    from skinrender.render.sequence import find_pulse_keys, pulse_drives, render_aovs, sequence_integrator, set_pulse
 
     if pulse_high <= pulse_low:
         raise SkinrenderError("pulse_high must exceed pulse_low")
@@ -59,7 +54,7 @@ def rendered_weight_check(*, resolution=(120, 80), spp: int = 64, seed: int = 5,
     defaults = scene_defaults(path)
     w, h = resolution
     scene = load_scene(path, variant=variant, res_w=w, res_h=h, spp=spp, **chart_overrides())
-    from .skin_bsdf import _resolve_lut
+    from skinrender.render.skin_bsdf import _resolve_lut
 
     lut = _resolve_lut(None)  # the very table the rendered BSDFs use, so model and image cannot drift apart
     params = mi.traverse(scene)
@@ -84,7 +79,7 @@ def rendered_weight_check(*, resolution=(120, 80), spp: int = 64, seed: int = 5,
     types = list(FITZPATRICK_MELANIN)
     i0, i1 = imgs[pulse_low], imgs[pulse_high]
     exposure = 0.5 / max(float(np.percentile(i0[mask], 99)), 1e-12)
-    e0, e1 = _encode(exposure * i0) * 255.0, _encode(exposure * i1) * 255.0
+    e0, e1 = encode_srgb(exposure * i0) * 255.0, encode_srgb(exposure * i1) * 255.0
     d_lin, d_enc = i1 - i0, e1 - e0
     d_pulse = -(pulse_high - pulse_low)  # the paper's Pulse_t is the negated blood-volume pulse
     # one gamma for everyone, least squares over skin pixels (encoded code values, as the photo pipeline)
@@ -144,10 +139,10 @@ def rendered_avatar_weight_check(bundle_path, *, resolution=(128, 128), spp: int
     the mask, one gamma fitted over all skin pixels; grouped by the Fitzpatrick type of each pixel's melanin."""
     import tempfile
 
-    from ..avatar.render import render_avatar
-    from ..pulse import Pulse
-    from ..weights import fitzpatrick_from_melanin
-    from .exr import read_exr
+    from skinrender.avatar.render import render_avatar
+    from skinrender.physio.pulse import Pulse
+    from skinrender.optics.skin_colour import fitzpatrick_from_melanin
+    from skinrender.io.exr import read_exr
 
     if pulse_high <= pulse_low:
         raise SkinrenderError("pulse_high must exceed pulse_low")
@@ -167,7 +162,7 @@ def rendered_avatar_weight_check(bundle_path, *, resolution=(128, 128), spp: int
     if skin.sum() < 20:
         raise SkinrenderError("too few skin pixels in the avatar render; use a larger resolution or another camera")
     exposure = 0.5 / max(float(np.percentile(i0[skin], 99)), 1e-12)
-    d_enc = (_encode(exposure * i1) - _encode(exposure * i0)) * 255.0
+    d_enc = (encode_srgb(exposure * i1) - encode_srgb(exposure * i0)) * 255.0
     d_pulse = -(pulse_high - pulse_low)
     pred_unit = PAPER_W[None, :] * perf[skin][:, None] * d_pulse
     gamma = float((pred_unit * d_enc[skin]).sum() / (pred_unit * pred_unit).sum())

@@ -23,7 +23,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Iterator
 
-from .errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["atomic_path", "atomic_dir", "check_output_path", "write_json_atomic", "json_default"]
 

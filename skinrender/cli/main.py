@@ -13,8 +13,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from . import __version__
-from .errors import SkinrenderError
+from skinrender import __version__
+from skinrender.errors import SkinrenderError
 
 CONDITION_HELP = (
     "original: unchanged; baseline: sine + skin segmentation + red; proposed: data waveform + learned mask + "
@@ -60,7 +60,7 @@ def _add_animation_options(p: argparse.ArgumentParser) -> None:
 
 
 def _options(args):
-    from .post.animate import AnimateOptions
+    from skinrender.post.animate import AnimateOptions
 
     return AnimateOptions(
         condition=args.condition, heart_rate_bpm=args.bpm, duration_s=args.duration, fps=args.fps,
@@ -73,7 +73,7 @@ def _options(args):
 
 
 def cmd_animate(args) -> int:
-    from .post.animate import animate
+    from skinrender.post.animate import animate
 
     side = animate(args.input, args.output, _options(args), progress=not args.quiet)
     amp = (f"gamma {side['gamma']:.4g}" if side["gamma"] is not None else
@@ -84,10 +84,10 @@ def cmd_animate(args) -> int:
 
 
 def cmd_weights(args) -> int:
-    from . import weights as W
+    from skinrender.analysis import weights as W
 
     if args.rendered and args.bundle:
-        from .render.weight_check import rendered_avatar_weight_check
+        from skinrender.analysis.weight_check import rendered_avatar_weight_check
 
         r = rendered_avatar_weight_check(args.bundle, spp=args.spp)
         if args.json:
@@ -102,7 +102,7 @@ def cmd_weights(args) -> int:
                   f"{x['angle_vs_paper_encoded_deg_p90']:.1f} | {100 * x['magnitude_error_with_global_gamma_median']:+.0f} %")
         return 0
     if args.rendered:
-        from .render.weight_check import rendered_weight_check
+        from skinrender.analysis.weight_check import rendered_weight_check
 
         r = rendered_weight_check(spp=args.spp)
         if args.json:
@@ -132,7 +132,9 @@ def cmd_weights(args) -> int:
         skin = float(skin)
     except ValueError:
         skin = skin.upper()
-    r = W.pulsatile_colour(skin, illuminant=args.illuminant, sensor=args.sensor, blood_fraction=args.blood,
+    from skinrender.optics.skin_colour import pulsatile_colour
+
+    r = pulsatile_colour(skin, illuminant=args.illuminant, sensor=args.sensor, blood_fraction=args.blood,
                            so2=args.so2, amplitude=args.amplitude)
     if args.json:
         r = {k: v for k, v in r.items() if k != "spectra"}
@@ -161,7 +163,7 @@ def cmd_weights(args) -> int:
 
 
 def cmd_stimuli(args) -> int:
-    from .post.stimuli import write_stimuli
+    from skinrender.post.stimuli import write_stimuli
 
     rates = [float(x) for x in args.bpm.split(",")]
     index = write_stimuli(args.input, args.output, heart_rates_bpm=rates, duration_s=args.duration, fps=args.fps,
@@ -171,16 +173,16 @@ def cmd_stimuli(args) -> int:
 
 
 def cmd_perfusion(args) -> int:
-    from .atomic import check_output_path
-    from .post.masks import make_mask, save_mask_png16
-    from .post.media import open_source
+    from skinrender.io.atomic import check_output_path
+    from skinrender.post.masks import make_mask, save_mask_png16
+    from skinrender.io.media import open_source
 
     out = check_output_path(args.output, args.overwrite)
     src = open_source(args.image)
     mask, info = make_mask(args.method, src.first_frame / 255.0)
     save_mask_png16(out, mask)
     if args.figure:
-        from .post.mask_figure import mask_heatmap_figure
+        from skinrender.post.mask_figure import mask_heatmap_figure
 
         mask_heatmap_figure(src.first_frame / 255.0, mask, args.figure, title=f"{args.method} perfusion mask")
     print(f"wrote {out} ({args.method} mask, mean {mask.mean():.3f}, 16-bit PNG)")
@@ -188,7 +190,7 @@ def cmd_perfusion(args) -> int:
 
 
 def cmd_observe(args) -> int:
-    from .observer import observe_video
+    from skinrender.analysis.observer import observe_video
 
     r = observe_video(args.video, model=args.model, seed=args.seed)
     print(json.dumps(r, indent=2) if args.json else
@@ -197,7 +199,7 @@ def cmd_observe(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .demo import run_demo
+    from skinrender.demo import run_demo
 
     run_demo(args.output, overwrite=args.overwrite, progress=not args.quiet, render=not args.no_render,
              observe=not args.no_observer)
@@ -205,7 +207,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_build_lut(args) -> int:
-    from .optics.lut import build_lut
+    from skinrender.optics.lut import build_lut
 
     lut = build_lut(args.output, fast=args.fast, progress=not args.quiet)
     print(f"built skin look-up table: {lut.reflectance.shape} (wavelength x melanin x blood x so2)")
@@ -297,11 +299,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_build_lut)
 
-    from .avatar.cli import add_avatar_parsers
+    from skinrender.cli.avatar import add_avatar_parsers
 
     add_avatar_parsers(sub)
     try:
-        from .render.cli import add_render_parser
+        from skinrender.cli.render import add_render_parser
 
         add_render_parser(sub)
     except ImportError:  # pragma: no cover - render side not installed

@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 
-from ..errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["add_avatar_parsers", "cmd_validate_asset", "cmd_make_bundle", "cmd_avatar_maps", "cmd_bake_perfusion",
            "cmd_render_avatar"]
@@ -21,7 +21,7 @@ _RAW = argparse.RawDescriptionHelpFormatter
 
 def cmd_validate_asset(args) -> int:
     """Print the report; exit status 0 when the bundle is usable, 2 when not."""
-    from .bundle import validate_bundle
+    from skinrender.avatar.bundle import validate_bundle
 
     report = validate_bundle(args.bundle)
     if args.json:
@@ -34,7 +34,7 @@ def cmd_validate_asset(args) -> int:
 
 
 def cmd_make_bundle(args) -> int:
-    from .bundle import make_bundle
+    from skinrender.avatar.bundle import make_bundle
 
     out = make_bundle(args.mesh, texture=args.texture, out=args.output, overwrite=args.overwrite,
                       length_unit=args.length_unit, up_axis=args.up_axis, licence=args.licence,
@@ -52,7 +52,7 @@ def cmd_make_bundle(args) -> int:
 def cmd_avatar_maps(args) -> int:
     from fractions import Fraction
 
-    from .maps import avatar_maps
+    from skinrender.avatar.maps import avatar_maps
 
     try:
         scale = float(Fraction(args.scale))
@@ -68,7 +68,7 @@ def cmd_avatar_maps(args) -> int:
 
 
 def cmd_bake_perfusion(args) -> int:
-    from .perfusion import bake_perfusion
+    from skinrender.avatar.perfusion import bake_perfusion
 
     views = [float(v) for v in args.views.split(",") if v.strip()] if args.views else None
     kw = {"views": views} if views else {}
@@ -81,7 +81,7 @@ def cmd_bake_perfusion(args) -> int:
 
 
 def cmd_render_avatar(args) -> int:
-    from .render import render_avatar
+    from skinrender.avatar.render import render_avatar
 
     r = render_avatar(args.bundle, args.output, frames=args.frames, fps=args.fps, bpm=args.bpm,
                       waveform=args.waveform, spp=args.spp, resolution=args.resolution, seed=args.seed,
@@ -164,7 +164,7 @@ def add_avatar_parsers(subparsers) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing perfusion map")
     p.set_defaults(func=cmd_bake_perfusion)
 
-    from .render import CAMERA_PRESETS, LIGHT_PRESETS
+    from skinrender.avatar.render import CAMERA_PRESETS, LIGHT_PRESETS
 
     p = subparsers.add_parser(
         "render-avatar", help="render a bundle to a pulsing EXR sequence and a lossless preview video",
@@ -179,7 +179,7 @@ def add_avatar_parsers(subparsers) -> None:
                "--light window --resolution 512x512 --spp 64")
     p.add_argument("bundle", metavar="BUNDLE.json")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    from ..render.cli import add_sequence_options
+    from skinrender.cli.render import add_sequence_options
 
     add_sequence_options(p, spp=64, resolution="256x256",
                          amplitude_help="relative blood change per unit pulse (default: the skin BSDF's, 0.01)")

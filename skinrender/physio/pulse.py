@@ -155,7 +155,7 @@ MIN_RECORDING_S = 3 * 60.0 / HR_MIN_BPM
 #: ... and be sampled at least this fast (>= 3 samples per beat at HR_MAX_BPM).
 MIN_RECORDING_RATE_HZ = 10.0
 
-TEMPLATE_PATH = Path(__file__).resolve().parent / "data" / "pulse_template.json"
+TEMPLATE_PATH = Path(__file__).resolve().parents[1] / "data" / "pulse_template.json"
 
 _SQRT2 = math.sqrt(2.0)
 

@@ -38,8 +38,9 @@ from typing import Iterator
 
 import numpy as np
 
-from ..atomic import _tmp_name
-from ..errors import SkinrenderError
+from skinrender.io.atomic import _tmp_name
+from skinrender.colorimetry import decode_srgb, encode_srgb
+from skinrender.errors import SkinrenderError
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -151,9 +152,8 @@ def _read_image(path: Path) -> tuple[np.ndarray, int]:
     except Exception as exc:
         raise SkinrenderError(f"cannot read image '{path}': {exc}; is it a valid image file?") from exc
     if path.suffix.lower() == ".exr" and np.issubdtype(arr.dtype, np.floating):
-        from .compose import linear_to_srgb
 
-        arr = linear_to_srgb(np.clip(arr[..., :3] if arr.ndim == 3 and arr.shape[2] > 4 else arr, 0, 1).astype(np.float32))
+        arr = encode_srgb(np.clip(arr[..., :3] if arr.ndim == 3 and arr.shape[2] > 4 else arr, 0, 1).astype(np.float32))
     depth = 16 if arr.dtype == np.uint16 else 8
     return arr, depth
 
@@ -329,10 +329,9 @@ class FrameWriter:
         else:
             name = self.tmp / f"frame_{self.count:05d}.{'exr' if self.frame_format == 'exr' else 'png'}"
             if self.frame_format == "exr":
-                from ..render.exr import write_exr  # OpenEXR only; no Mitsuba import
-                from .compose import srgb_to_linear
+                from skinrender.io.exr import write_exr  # OpenEXR only; no Mitsuba import
 
-                lin = srgb_to_linear(np.clip(frame, 0, 255) / np.float32(255.0)).astype(np.float32)
+                lin = decode_srgb(np.clip(frame, 0, 255) / np.float32(255.0)).astype(np.float32)
                 write_exr(name, {"R": lin[..., 0], "G": lin[..., 1], "B": lin[..., 2]}, {"frame_index": self.count})
             else:
                 write_png(name, quantize(frame, self.bits, self.rng))

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SkinrenderError
+from skinrender.errors import SkinrenderError
 
 __all__ = ["DEFAULT_OBSERVER", "observe_frames", "observe_video", "OBSERVER_MODELS"]
 
@@ -63,9 +63,9 @@ def face_crops(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """
     import cv2
 
-    from .errors import NoFaceError
-    from .post.face import detect_faces
-    from .post.masks import tscan_crop_box
+    from skinrender.errors import NoFaceError
+    from skinrender.post.face import detect_faces
+    from skinrender.post.masks import tscan_crop_box
 
     out = np.empty((len(frames),) + tuple(size) + (3,), np.uint8)
     box = None
@@ -109,12 +109,12 @@ def observe_frames(frames: np.ndarray, fps: float, model: str = DEFAULT_OBSERVER
 
 def observe_video(path, model: str = DEFAULT_OBSERVER, seed: int = 0) -> dict:
     """Read a clip (video file or png16 frame folder), dither to 8 bits, observe."""
-    from .post.media import open_source, quantize
+    from skinrender.io.media import open_source, quantize
 
     p = Path(path)
     rng = np.random.default_rng(seed)
     if p.is_dir():
-        from .post.media import read_image_array
+        from skinrender.io.media import read_image_array
 
         files = sorted(p.glob("frame_*.png"))
         if not files:

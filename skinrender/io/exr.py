@@ -10,7 +10,7 @@ channel (``R``, ``G``, ``B``, ``uv.U``, ``perfusion`` ...), ZIP-compressed
   as a double (measured, ``../shared/DESIGN-NOTES.md``);
 * int -> ``int``; str -> ``string``; bool is stored as int 0/1 and read back as int.
 
-Writes are atomic (temporary name, renamed when complete; :mod:`skinrender.atomic`).
+Writes are atomic (temporary name, renamed when complete; :mod:`skinrender.io.atomic`).
 
 >>> import tempfile, pathlib, numpy as np
 >>> p = pathlib.Path(tempfile.mkdtemp()) / "f.exr"
@@ -28,8 +28,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ..errors import SkinrenderError
+from skinrender.io.atomic import atomic_path
+from skinrender.errors import SkinrenderError
 
 __all__ = ["write_exr", "read_exr", "STANDARD_HEADER_KEYS"]
 

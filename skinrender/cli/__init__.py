@@ -1,0 +1,1 @@
+"""The ``skinrender`` command line: one module per command group, shared option definitions, no library code."""
