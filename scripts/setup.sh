@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Install everything skinrender needs on a fresh Debian 12 machine of this kind:
-#   - Debian's libllvm19 (Mitsuba's LLVM backend crashes with the default libLLVM 15,
-#     see ../shared/DESIGN-NOTES.md); skinrender finds it by itself at run time;
+#   - Debian's libllvm19 (Mitsuba's LLVM backend crashes with the default libLLVM 15:
+#     'LLVM ERROR: Cannot select ... fminimum'); skinrender finds it by itself at run time;
+#   - Debian's strace, which the no-network test uses;
 #   - a virtual environment .venv with the package and its test extras;
 #   - Systole 0.3.1's data files only (no dependencies): scripts/fit_pulse_template.py and its test
 #     read the pulse-oximeter recording the committed pulse template is fitted to.
@@ -12,10 +13,16 @@ cd "$(dirname "$0")/.."
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 
+APT=()
 if ! ls /usr/lib/*/libLLVM*19* >/dev/null 2>&1 && ! ls /usr/lib/llvm-19/lib/libLLVM* >/dev/null 2>&1; then
-  echo "setup: installing libllvm19 (Debian) for Mitsuba's LLVM backend"
+  APT+=(libllvm19)
+fi
+# strace: tests/test_offline.py watches the system calls of face detection and the observer for network access.
+command -v strace >/dev/null 2>&1 || APT+=(strace)
+if [ ${#APT[@]} -gt 0 ]; then
+  echo "setup: installing ${APT[*]} (Debian)"
   $SUDO apt-get update -q
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -q libllvm19
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -q "${APT[@]}"
 fi
 
 PY="${PYTHON:-python3}"

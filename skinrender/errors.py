@@ -12,3 +12,14 @@ class SkinrenderError(Exception):
 
 class NoFaceError(SkinrenderError):
     """No face was found where one is needed."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) during work that keeps what it completed and can resume; the message says how.
+
+    The command line prints the message and exits with status 130.
+    """
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message

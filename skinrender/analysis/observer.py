@@ -37,6 +37,9 @@ OBSERVER_MODELS = ("FacePhys.rlap", "PhysNet.rlap", "PhysNet.pure", "EfficientPh
 def _model(name: str):
     if name not in OBSERVER_MODELS:
         raise SkinrenderError(f"unknown observer model '{name}'; choose one of {', '.join(OBSERVER_MODELS)}")
+    from skinrender.offline import keep_offline
+
+    keep_offline()
     import rppg  # heavy: keras + jax
 
     logging.getLogger("open-rppg").setLevel(logging.ERROR)
@@ -114,7 +117,7 @@ def observe_video(path, model: str = DEFAULT_OBSERVER, seed: int = 0) -> dict:
     p = Path(path)
     rng = np.random.default_rng(seed)
     if p.is_dir():
-        from skinrender.io.media import read_image_array
+        from skinrender.io.images import read_image_array
 
         files = sorted(p.glob("frame_*.png"))
         if not files:

@@ -7,16 +7,16 @@ Hook into the main parser with :func:`add_avatar_parsers`; every handler raises
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
+from skinrender.cli.options import RAW, add_sequence_options, number_list
 from skinrender.errors import SkinrenderError
 
 __all__ = ["add_avatar_parsers", "cmd_validate_asset", "cmd_make_bundle", "cmd_avatar_maps", "cmd_bake_perfusion",
            "cmd_render_avatar"]
 
-_RAW = argparse.RawDescriptionHelpFormatter
+_RAW = RAW
 
 
 def cmd_validate_asset(args) -> int:
@@ -70,7 +70,7 @@ def cmd_avatar_maps(args) -> int:
 def cmd_bake_perfusion(args) -> int:
     from skinrender.avatar.perfusion import bake_perfusion
 
-    views = [float(v) for v in args.views.split(",") if v.strip()] if args.views else None
+    views = number_list("--views", args.views, "-30,0,30") if args.views else None
     kw = {"views": views} if views else {}
     _, info = bake_perfusion(args.bundle, resolution=args.resolution, overwrite=args.overwrite, **kw)
     used = [v["yaw_deg"] for v in info["views"] if "skipped" not in v]
@@ -97,9 +97,7 @@ def cmd_render_avatar(args) -> int:
     return 0
 
 
-def add_avatar_parsers(subparsers) -> None:
-    """Add ``validate-asset``, ``make-bundle``, ``avatar-maps``, ``bake-perfusion`` and ``render-avatar`` to an
-    argparse subparsers object."""
+def _add_validate_asset(subparsers) -> None:
     p = subparsers.add_parser(
         "validate-asset", help="check an avatar bundle (schema, files, mesh, texture, maps)", formatter_class=_RAW,
         description="Check BUNDLE.json against assets_schema/avatar_bundle.schema.json, then its content: files "
@@ -112,6 +110,8 @@ def add_avatar_parsers(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_validate_asset)
 
+
+def _add_make_bundle(subparsers) -> None:
     p = subparsers.add_parser(
         "make-bundle", help="write an avatar bundle for a bare scan (mesh + texture)", formatter_class=_RAW,
         description="Write BUNDLE.json for MESH (OBJ, PLY, glTF, GLB). The texture defaults to the OBJ's material "
@@ -132,6 +132,8 @@ def add_avatar_parsers(subparsers) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing bundle file")
     p.set_defaults(func=cmd_make_bundle)
 
+
+def _add_avatar_maps(subparsers) -> None:
     p = subparsers.add_parser(
         "avatar-maps", help="fit skin mask, melanin and blood maps to a bundle's texture", formatter_class=_RAW,
         description="Find the skin texels of the bundle's sRGB texture and invert the spectral skin model per "
@@ -150,6 +152,8 @@ def add_avatar_parsers(subparsers) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace existing maps")
     p.set_defaults(func=cmd_avatar_maps)
 
+
+def _add_bake_perfusion(subparsers) -> None:
     p = subparsers.add_parser(
         "bake-perfusion", help="bake a learned perfusion map into a bundle's UV space", formatter_class=_RAW,
         description="Rasterise the scan from a few yaw angles around the face, run the learned attention mask "
@@ -164,6 +168,8 @@ def add_avatar_parsers(subparsers) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing perfusion map")
     p.set_defaults(func=cmd_bake_perfusion)
 
+
+def _add_render_avatar(subparsers) -> None:
     from skinrender.avatar.render import CAMERA_PRESETS, LIGHT_PRESETS
 
     p = subparsers.add_parser(
@@ -179,13 +185,17 @@ def add_avatar_parsers(subparsers) -> None:
                "--light window --resolution 512x512 --spp 64")
     p.add_argument("bundle", metavar="BUNDLE.json")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    from skinrender.cli.render import add_sequence_options
-
-    add_sequence_options(p, spp=64, resolution="256x256",
-                         amplitude_help="relative blood change per unit pulse (default: the skin BSDF's, 0.01)")
+    add_sequence_options(p, spp=64, resolution="256x256")
     p.add_argument("--camera", default="front",
                    help=f"camera preset ({', '.join(CAMERA_PRESETS)}; default front) or a camera JSON file")
     p.add_argument("--light", default="studio", choices=sorted(LIGHT_PRESETS), help="light preset (default studio)")
     p.add_argument("--no-preview", action="store_true", help="do not write preview.mkv")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.set_defaults(func=cmd_render_avatar)
+
+
+def add_avatar_parsers(subparsers) -> None:
+    """Add ``validate-asset``, ``make-bundle``, ``avatar-maps``, ``bake-perfusion`` and ``render-avatar`` to an
+    argparse subparsers object."""
+    for add in (_add_validate_asset, _add_make_bundle, _add_avatar_maps, _add_bake_perfusion, _add_render_avatar):
+        add(subparsers)

@@ -1,0 +1,26 @@
+"""The ``skinrender demo`` subcommand: the main job on a fresh machine (see :mod:`skinrender.demo`)."""
+
+from __future__ import annotations
+
+from skinrender.cli.options import add_overwrite, add_quiet
+
+__all__ = ["add_demo_parser"]
+
+
+def cmd_demo(args) -> int:
+    from skinrender.demo import run_demo
+
+    run_demo(args.output, overwrite=args.overwrite, progress=not args.quiet, render=not args.no_render,
+             observe=not args.no_observer)
+    return 0
+
+
+def add_demo_parser(sub) -> None:
+    """Add ``demo`` to an argparse subparsers object."""
+    p = sub.add_parser("demo", help="run the main job on scikit-image's astronaut photo (and a rendered skin chart)")
+    p.add_argument("-o", "--output", default="demo_out", metavar="DIR")
+    add_overwrite(p, "a demo folder skinrender wrote")
+    p.add_argument("--no-render", action="store_true", help="skip the Mitsuba skin-chart sequence")
+    p.add_argument("--no-observer", action="store_true", help="skip the rPPG outside-observer check")
+    add_quiet(p)
+    p.set_defaults(func=cmd_demo)

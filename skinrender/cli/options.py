@@ -1,0 +1,106 @@
+"""Option definitions that several commands share, and the parsing of list-valued options.
+
+Defaults come from their owners (:mod:`skinrender.physio.blood`, :mod:`skinrender.post.compose`), never from literals.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from skinrender.errors import SkinrenderError
+from skinrender.physio.blood import DEFAULT_AMPLITUDE
+
+__all__ = ["CONDITIONS", "add_overwrite", "add_quiet", "add_sequence_options", "add_animation_options",
+           "number_list", "RAW"]
+
+#: argparse formatter that keeps the line breaks of descriptions and examples.
+RAW = argparse.RawDescriptionHelpFormatter
+
+#: The photo technique's conditions (McDuff & Nowara 2021), see :mod:`skinrender.post.conditions`.
+CONDITIONS = ("original", "baseline", "proposed", "ablate-temporal", "ablate-spatial", "ablate-color")
+
+CONDITION_HELP = (
+    "original: unchanged; baseline: sine + skin segmentation + red; proposed: data waveform + learned mask + "
+    "0.23/0.41/0.36; ablate-temporal|ablate-spatial|ablate-color: baseline with that one component proposed "
+    "(McDuff & Nowara 2021)"
+)
+
+
+def number_list(option: str, text: str, example: str = "60,90,120") -> list[float]:
+    """``"60,90,120"`` -> ``[60.0, 90.0, 120.0]``; a one-line error naming ``option`` for anything else."""
+    items = [t.strip() for t in str(text).split(",")]
+    try:
+        values = [float(t) for t in items if t]
+    except ValueError:
+        raise SkinrenderError(f"{option} takes comma-separated numbers such as {example}; got '{text}'") from None
+    if not values:
+        raise SkinrenderError(f"{option} needs at least one number; got '{text}'")
+    return values
+
+
+def add_overwrite(p: argparse.ArgumentParser, what: str = "outputs skinrender wrote before") -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help=f"replace {what} (never files skinrender did not write)")
+
+
+def add_quiet(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_sequence_options(p: argparse.ArgumentParser, *, spp: int | None = None, resolution: str | None = None) -> None:
+    """The sequence options `render` and `render-avatar` share (frames, rate, pulse, sampling, mode, variant)."""
+    p.add_argument("--frames", type=int, default=90, help="number of frames (default 90)")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate in frames per second (default 30)")
+    p.add_argument("--bpm", type=float, default=72.0, help="heart rate in beats per minute (default 72)")
+    p.add_argument("--waveform", default="data", help="pulse waveform: data (default), sine or a .csv recording")
+    p.add_argument("--spp", type=int, default=spp,
+                   help=f"samples per pixel (default {spp})" if spp else "samples per pixel (scene $spp)")
+    p.add_argument("--resolution", default=resolution,
+                   help=f"film size WIDTHxHEIGHT (default {resolution})" if resolution else
+                   "film size WIDTHxHEIGHT (scene $res_w, $res_h)")
+    p.add_argument("--amplitude", type=float, default=None,
+                   help=f"relative dermal blood change per unit pulse std (default {DEFAULT_AMPLITUDE:g}, "
+                        "skinrender.physio.blood)")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed, the same for every frame (default 0)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--fast", dest="mode", action="store_const", const="fast",
+                   help="one primal + one forward derivative, frames synthesised (default)")
+    g.add_argument("--exact", dest="mode", action="store_const", const="exact", help="render every frame")
+    p.set_defaults(mode="fast")
+    p.add_argument("--variant", default=None, help="Mitsuba variant (default: cuda_ad_spectral > llvm_ad_spectral)")
+    add_overwrite(p, "a sequence skinrender wrote into the output folder")
+
+
+def add_animation_options(p: argparse.ArgumentParser) -> None:
+    """The options of ``animate`` (the photo/video technique)."""
+    g = p.add_argument_group("pulse and appearance")
+    g.add_argument("--condition", default="proposed", choices=CONDITIONS, help=CONDITION_HELP + " (default: proposed)")
+    g.add_argument("--bpm", type=float, default=72.0, help="heart rate in beats per minute, 40-180 (default 72)")
+    g.add_argument("--duration", type=float, default=10.0, help="clip length in seconds for a still photo (default 10)")
+    g.add_argument("--fps", type=float, default=30.0, help="frame rate for a still photo (videos keep theirs; default 30)")
+    amp = g.add_mutually_exclusive_group()
+    amp.add_argument("--gamma", type=float, default=None,
+                     help="the paper's tuning parameter, code values per unit pulse std per unit weight (default 0.15)")
+    amp.add_argument("--green-pp-percent", type=float, default=None, metavar="P",
+                     help="set the amplitude physically: peak-to-peak change of green at mask 1, in %% of its value")
+    g.add_argument("--mask", default=None, metavar="learned|skin|uniform|FILE",
+                   help="override the condition's perfusion mask (FILE: greyscale PNG/EXR/NPY)")
+    g.add_argument("--waveform", default=None, metavar="data|sine|FILE.csv",
+                   help="override the condition's pulse waveform (CSV with time and value columns)")
+    g.add_argument("--color", default=None, metavar="proposed|red|physical|R,G,B",
+                   help="override the condition's colour weights")
+    g.add_argument("--skin-type", default="auto", help="physical colour: auto or Fitzpatrick I..VI")
+    g.add_argument("--illuminant", default="D65", help="physical colour: illuminant (D65, A, LED, F2)")
+    g.add_argument("--sensor", default="srgb", help="physical colour: sensor (srgb or a camera)")
+    g.add_argument("--hrv-sd-ms", type=float, default=0.0, help="beat-to-beat variability, RR standard deviation in ms")
+    g.add_argument("--respiration-bpm", type=float, default=None, help="breaths per minute for respiratory sinus arrhythmia")
+    g.add_argument("--rsa-depth", type=float, default=0.0, help="RSA depth: relative RR modulation (e.g. 0.05)")
+    g.add_argument("--space", default="srgb", choices=["srgb", "linear"],
+                   help="add the change to sRGB-encoded values (default, as the paper) or in linear light")
+    g.add_argument("--seed", type=int, default=0, help="seed for variability and dither (default 0)")
+    o = p.add_argument_group("output")
+    o.add_argument("--frame-format", default="png16", choices=["png16", "png8", "exr"],
+                   help="for a folder OUTPUT: 16-bit PNG (default), 8-bit PNG (dithered) or linear float EXR")
+    o.add_argument("--lossy", action="store_true", help="with .mp4: lossy H.264 (warns; destroys most of the pulse)")
+    add_overwrite(o)
+    add_quiet(o)

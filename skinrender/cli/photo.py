@@ -1,0 +1,124 @@
+"""Command-line subcommands of the photo/video technique: ``animate``, ``stimuli``, ``perfusion``, ``observe``."""
+
+from __future__ import annotations
+
+import json
+
+from skinrender.errors import SkinrenderError
+from skinrender.cli.options import add_animation_options, add_overwrite, add_quiet, number_list
+
+__all__ = ["add_photo_parsers"]
+
+
+def _options(args):
+    from skinrender.post.animate import AnimateOptions
+
+    return AnimateOptions(
+        condition=args.condition, heart_rate_bpm=args.bpm, duration_s=args.duration, fps=args.fps,
+        gamma=args.gamma, green_pp_percent=args.green_pp_percent, mask=args.mask, waveform=args.waveform,
+        color=args.color, seed=args.seed, space=args.space, hrv_sd_ms=args.hrv_sd_ms,
+        respiration_rate_bpm=args.respiration_bpm, rsa_depth=args.rsa_depth, frame_format=args.frame_format,
+        lossy=args.lossy, overwrite=args.overwrite, skin_type=args.skin_type, illuminant=args.illuminant,
+        sensor=args.sensor,
+    )
+
+
+def cmd_animate(args) -> int:
+    from skinrender.post.animate import animate
+
+    side = animate(args.input, args.output, _options(args), progress=not args.quiet)
+    amp = (f"gamma {side['gamma']:.4g}" if side["gamma"] is not None else
+           f"physical colour for skin type {side['color']['skin_type']} under {side['color']['illuminant']}")
+    print(f"wrote {args.output}: {side['n_frames']} frames at {side['fps']:g} fps, condition {side['condition']}, "
+          f"{side['heart_rate_bpm'] or 0:g} BPM, {amp} (green {side['green_pp_percent']:.3g} % peak-to-peak at mask 1)")
+    return 0
+
+
+def cmd_stimuli(args) -> int:
+    from skinrender.post.stimuli import write_stimuli
+
+    rates = number_list("--bpm", args.bpm)
+    index = write_stimuli(args.input, args.output, heart_rates_bpm=rates, duration_s=args.duration, fps=args.fps,
+                          overwrite=args.overwrite, progress=not args.quiet, seed=args.seed)
+    print(f"wrote {len(index['clips'])} clips to {args.output} (index.json)")
+    return 0
+
+
+def cmd_perfusion(args) -> int:
+    from skinrender.io.atomic import check_output_path
+    from skinrender.io.media import open_source
+    from skinrender.post.masks import make_mask, save_mask_png16
+
+    out = check_output_path(args.output, args.overwrite)
+    fig = check_output_path(args.figure, args.overwrite) if args.figure else None   # both checked before any work
+    if fig is not None and fig.resolve() == out.resolve():
+        raise SkinrenderError("--figure must name another file than -o")
+    src = open_source(args.image)
+    mask, _ = make_mask(args.method, src.first_frame / 255.0)
+    save_mask_png16(out, mask)
+    if fig is not None:
+        from skinrender.post.mask_figure import mask_heatmap_figure
+
+        try:
+            mask_heatmap_figure(src.first_frame / 255.0, mask, fig, title=f"{args.method} perfusion mask")
+        except BaseException:
+            out.unlink(missing_ok=True)       # all or nothing: a failed figure takes the new mask with it
+            raise
+    print(f"wrote {out} ({args.method} mask, mean {mask.mean():.3f}, 16-bit PNG)" + (f" and {fig}" if fig else ""))
+    return 0
+
+
+def cmd_observe(args) -> int:
+    from skinrender.analysis.observer import observe_video
+
+    r = observe_video(args.video, model=args.model, seed=args.seed)
+    if args.json:
+        print(json.dumps(r, indent=2))
+    elif r["heart_rate_bpm"] is None:
+        print(f"{r['model']}: no heart rate found, signal-quality index {r['sqi']:.2f}")
+    else:
+        print(f"{r['model']}: heart rate {r['heart_rate_bpm']:.1f} BPM, signal-quality index {r['sqi']:.2f}")
+    return 0
+
+
+def add_photo_parsers(sub) -> None:
+    """Add ``animate``, ``stimuli``, ``perfusion`` and ``observe`` to an argparse subparsers object."""
+    p = sub.add_parser("animate", help="animate blood flow on a photo or a video (Warm Bodies technique)",
+                       description="Turn a photo or a video into a clip with a pulse. INPUT: an image or a video. "
+                       "OUTPUT: a video file (.mkv = lossless 16-bit FFV1, .mp4 = H.264 qp 0, 8-bit) or a folder for "
+                       "a frame sequence. Writes OUTPUT's ground-truth sidecar (.json) and mask (.mask.png) beside it.")
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("-o", "--output", required=True, metavar="OUTPUT")
+    add_animation_options(p)
+    p.set_defaults(func=cmd_animate)
+
+    p = sub.add_parser("stimuli", help="write the paper's full stimulus set: every condition at each heart rate")
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("-o", "--output", required=True, metavar="DIR")
+    p.add_argument("--bpm", default="60,90,120", help="comma-separated heart rates (default 60,90,120)")
+    p.add_argument("--duration", type=float, default=10.0, help="clip length in seconds (default 10)")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    p.add_argument("--seed", type=int, default=0, help="seed of variability and dither (default 0)")
+    add_overwrite(p, "a stimulus folder skinrender wrote")
+    add_quiet(p)
+    p.set_defaults(func=cmd_stimuli)
+
+    p = sub.add_parser("perfusion", help="compute a perfusion mask for a photo",
+                       description="Write the perfusion mask of IMAGE as a 16-bit greyscale PNG.")
+    p.add_argument("image", metavar="IMAGE")
+    p.add_argument("-o", "--output", required=True, metavar="MASK.png")
+    p.add_argument("--method", default="learned", choices=["learned", "skin", "uniform"],
+                   help="learned (TS-CAN attention, default), skin (the paper's baseline segmentation) or uniform")
+    p.add_argument("--figure", default=None, metavar="FIG.png", help="also write a heat map of the mask over the face")
+    add_overwrite(p, "a mask (and figure) skinrender wrote")
+    p.set_defaults(func=cmd_perfusion)
+
+    p = sub.add_parser("observe", help="run an rPPG network trained on real people on a clip",
+                       description="Estimate heart rate and signal quality of a clip with one of open-rppg's "
+                       "pretrained networks (the outside observer).")
+    p.add_argument("video", metavar="VIDEO|DIR")
+    p.add_argument("--model", default="EfficientPhys.rlap",
+                   help="open-rppg network: EfficientPhys.rlap (default), FacePhys.rlap, PhysFormer.rlap, PhysNet.rlap, ...")
+    p.add_argument("--seed", type=int, default=0, help="seed of the 8-bit dither")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_observe)
