@@ -91,3 +91,49 @@ def test_colour_weights():
     for bad in ("blue", "1,2", "a,b,c", "0,0,0", "nan,1,1"):
         with pytest.raises(SkinrenderError):
             color.parse_color(bad)
+
+
+def test_intensity_pulse_is_the_negated_blood_volume_pulse():
+    from skinrender.post.compose import intensity_pulse
+
+    p = np.array([1.2, -0.4, 0.0])
+    assert intensity_pulse(p).tolist() == [-1.2, 0.4, -0.0]
+
+
+def test_photo_amplitude_one_validation_for_both_forms():
+    from skinrender.post.compose import photo_amplitude
+
+    w = color.PAPER_WEIGHTS
+    assert photo_amplitude(w, 3.9, 140.0).gamma == PAPER_GAMMA
+    a = photo_amplitude(w, 3.9, 140.0, green_pp_percent=0.3)
+    assert a.scale is None and a.gamma == gamma_for_green_percent(0.3, 140.0, w, 3.9)
+    assert a.green_pp_percent == pytest.approx(0.3)
+    r = np.array([-0.004, -0.012, -0.006])           # relative change per unit blood pulse
+    rel = photo_amplitude(r, 3.0, 140.0, relative=True)
+    assert rel.gamma is None and rel.scale == 1.0 and rel.green_pp_percent == pytest.approx(100 * 0.012 * 3.0)
+    rel = photo_amplitude(r, 3.0, 140.0, green_pp_percent=0.9, relative=True)
+    assert rel.scale == pytest.approx(0.009 / (0.012 * 3.0)) and rel.green_pp_percent == pytest.approx(0.9)
+    for kw, word in [({"gamma": 0.2, "green_pp_percent": 0.3}, "not both"),
+                     ({"gamma": -0.1}, ">= 0"), ({"gamma": float("nan")}, "finite"),
+                     ({"green_pp_percent": 0.0}, "green-pp-percent")]:
+        with pytest.raises(SkinrenderError, match=word):
+            photo_amplitude(w, 3.9, 140.0, **kw)
+    for kw, word in [({"gamma": 0.2}, "not --gamma"), ({"green_pp_percent": -1.0}, "green-pp-percent")]:
+        with pytest.raises(SkinrenderError, match=word):
+            photo_amplitude(r, 3.0, 140.0, relative=True, **kw)
+
+
+def test_relative_composer_takes_the_intensity_pulse():
+    """C_lin' = C_lin (1 + s r M p) with p = -Pulse_t: skin darkens when Pulse_t < 0 (systole) for r < 0."""
+    from skinrender.colorimetry import decode_srgb
+    from skinrender.post.physical import RelativeComposer
+
+    frame, mask = _synthetic()
+    r = np.array([-0.004, -0.012, -0.006])
+    p = 1.5
+    out = RelativeComposer(mask, r, scale=2.0).apply(frame, -p)
+    lin0 = decode_srgb(frame.astype(np.float64) / 255.0)
+    lin1 = decode_srgb(out.astype(np.float64) / 255.0)
+    np.testing.assert_allclose(lin1, lin0 * (1 + 2.0 * r * mask[..., None] * p), rtol=2e-5, atol=2e-6)
+    with pytest.raises(SkinrenderError, match=">= 0"):
+        RelativeComposer(mask, r, scale=-1.0)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from skinrender.errors import NoFaceError, SkinrenderError
+from skinrender.io.images import check_rgb_image
 from skinrender.post import face as F
 from skinrender.post import mask_figure as MF
 from skinrender.post import masks as M
@@ -45,18 +46,20 @@ def learned(astronaut, face):
 )
 def test_non_rgb_images_are_rejected(shape, word):
     with pytest.raises(SkinrenderError, match=word):
-        F.check_rgb_image(np.zeros(shape, np.float32))
+        check_rgb_image(np.zeros(shape, np.float32))
     with pytest.raises(SkinrenderError):
         M.uniform_mask(np.zeros(shape, np.float32))
 
 
 def test_integer_and_out_of_range_images_are_rejected():
     with pytest.raises(SkinrenderError, match="255"):
-        F.check_rgb_image(np.zeros((8, 8, 3), np.uint8))
+        check_rgb_image(np.zeros((16, 16, 3), np.uint8))
     with pytest.raises(SkinrenderError, match=r"\[0, 1\]"):
-        F.check_rgb_image(np.full((8, 8, 3), 1.5, np.float32))
+        check_rgb_image(np.full((16, 16, 3), 1.5, np.float32))
     with pytest.raises(SkinrenderError, match="NaN"):
-        F.check_rgb_image(np.full((8, 8, 3), np.nan, np.float32))
+        check_rgb_image(np.full((16, 16, 3), np.nan, np.float32))
+    with pytest.raises(SkinrenderError, match="at least 16x16"):
+        M.uniform_mask(np.zeros((8, 8, 3), np.float32))
 
 
 # ------------------------------------------------------------------ face detection

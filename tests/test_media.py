@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from skinrender.errors import SkinrenderError
-from skinrender.io.media import FrameWriter, LossWarning, open_source, quantize, read_image_array, read_video_frames
+from skinrender.io.images import read_image_array
+from skinrender.io.media import FrameWriter, LossWarning, open_source, quantize, read_video_frames
 
 
 def _frames(n=4, h=24, w=32):

@@ -1,7 +1,7 @@
 """Molar extinction coefficients of oxy- and deoxyhemoglobin (Prahl's tabulation).
 
-Data: ``skinrender/data/hemoglobin_molar_extinction.tsv``, an unchanged copy of
-``../shared/data/hemoglobin_molar_extinction.tsv``.
+Data: ``skinrender/data/hemoglobin_molar_extinction.tsv``, Prahl's table (reference
+below) with its numbers unchanged.
 
 Reference
 ---------

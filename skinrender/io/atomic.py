@@ -25,11 +25,18 @@ from typing import Any, Iterator
 
 from skinrender.errors import SkinrenderError
 
-__all__ = ["atomic_path", "atomic_dir", "check_output_path", "write_json_atomic", "json_default"]
+__all__ = ["atomic_path", "atomic_dir", "check_output_path", "temporary_name", "write_json_atomic", "json_default"]
 
 
-def _tmp_name(target: Path) -> Path:
-    # Keep the suffix so that writers that infer the format from it still work.
+def temporary_name(target: Path) -> Path:
+    """A hidden, unique name beside ``target`` to write it under until it is complete.
+
+    ``.<stem>.part-<8 hex digits><suffix>`` in the same folder (so the final :func:`os.replace` is a rename on
+    one file system); the suffix is kept so that writers that infer the format from it still work.
+
+    >>> temporary_name(Path("out/clip.mkv")).name.startswith(".clip.part-"), temporary_name(Path("a.png")).suffix
+    (True, '.png')
+    """
     return target.with_name(f".{target.stem}.part-{uuid.uuid4().hex[:8]}{target.suffix}")
 
 
@@ -49,7 +56,7 @@ def check_output_path(path: str | os.PathLike, overwrite: bool = False) -> Path:
 def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary file path; on success rename it to ``target`` (replacing it)."""
     target = Path(target)
-    tmp = _tmp_name(target)
+    tmp = temporary_name(target)
     try:
         yield tmp
         if not tmp.exists():

@@ -3,8 +3,12 @@
 Frames travel as float32 RGB on the **8-bit code-value scale** (0-255), whatever
 the bit depth of the source (16-bit sources are divided by 257).
 
-Outputs (the pulse is about one 8-bit code value or less, see
-``../shared/DESIGN-NOTES.md``):
+Inputs are read by :mod:`skinrender.io.images` and checked by its
+:func:`~skinrender.io.images.check_rgb_image`.
+
+Outputs (the pulse is a fraction of one 8-bit code value: the paper's default
+amplitude, gamma = 0.15 in McDuff & Nowara 2021, moves green by about 0.2 code
+values, see :mod:`skinrender.post.compose`):
 
 =================  ============================================  ==========
 output             encoding                                      keeps pulse
@@ -38,25 +42,22 @@ from typing import Iterator
 
 import numpy as np
 
-from skinrender.io.atomic import _tmp_name
-from skinrender.colorimetry import decode_srgb, encode_srgb
+from skinrender.colorimetry import decode_srgb
 from skinrender.errors import SkinrenderError
+from skinrender.io.atomic import temporary_name
+from skinrender.io.images import IMAGE_SUFFIXES, check_rgb_image, read_srgb_image
 
 __all__ = [
-    "IMAGE_SUFFIXES",
     "VIDEO_SUFFIXES",
     "Source",
     "open_source",
-    "check_rgb",
     "FrameWriter",
-    "open_writer",
+    "LossWarning",
     "quantize",
     "read_video_frames",
-    "read_image_array",
     "write_png",
 ]
 
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".exr"}
 VIDEO_SUFFIXES = {".mkv", ".avi", ".mp4", ".mov", ".webm", ".m4v"}
 
 
@@ -64,33 +65,14 @@ class LossWarning(UserWarning):
     """An output that cannot hold the pulse exactly (8-bit or lossy)."""
 
 
-def check_rgb(arr: np.ndarray, what: str) -> np.ndarray:
-    """Accept H x W x 3 only; say how to fix greyscale and alpha images."""
-    if arr.ndim == 2 or (arr.ndim == 3 and arr.shape[2] == 1):
-        raise SkinrenderError(
-            f"{what} is a greyscale image; skin colour needs RGB. Convert it first, e.g. "
-            "`python -c \"import imageio.v3 as i; i.imwrite('rgb.png', i.imread('in.png', mode='RGB'))\"`"
-        )
-    if arr.ndim == 3 and arr.shape[2] == 4:
-        raise SkinrenderError(
-            f"{what} has an alpha channel; skinrender does not guess what lies behind transparent pixels. "
-            "Flatten it onto a background and save it as RGB first"
-        )
-    if arr.ndim != 3 or arr.shape[2] != 3:
-        raise SkinrenderError(f"{what} has shape {arr.shape}; expected an RGB image (H x W x 3)")
-    if arr.shape[0] < 16 or arr.shape[1] < 16:
-        raise SkinrenderError(f"{what} is only {arr.shape[1]}x{arr.shape[0]} pixels; use an image of at least 16x16")
-    return arr
-
-
 def _to_code_values(arr: np.ndarray) -> np.ndarray:
+    """Pixels as :func:`~skinrender.io.images.read_srgb_image` returns them (uint8, uint16, or float in
+    [0, 1]) on the float32 8-bit code-value scale: uint8 as is, uint16 / 257, float x 255."""
     if arr.dtype == np.uint8:
         return arr.astype(np.float32)
     if arr.dtype == np.uint16:
         return arr.astype(np.float32) / np.float32(257.0)
-    if np.issubdtype(arr.dtype, np.floating):
-        return np.clip(arr.astype(np.float32), 0, 1) * np.float32(255.0)
-    raise SkinrenderError(f"unsupported pixel type {arr.dtype}")
+    return np.clip(arr.astype(np.float32), 0, 1) * np.float32(255.0)
 
 
 @dataclass
@@ -114,27 +96,6 @@ class Source:
         yield from read_video_frames(self.path)
 
 
-def read_image_array(path) -> np.ndarray:
-    """Pixels of an image file at their stored depth (16-bit PNG/TIFF stay 16-bit).
-
-    OpenCV reads PNG and TIFF (Pillow would reduce 16-bit RGB to 8 bits); other
-    types go through imageio.  Channels come back in RGB(A) order.
-    """
-    path = Path(path)
-    arr = None
-    if path.suffix.lower() in (".png", ".tif", ".tiff"):
-        import cv2
-
-        arr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if arr is not None and arr.ndim == 3:
-            arr = cv2.cvtColor(arr, cv2.COLOR_BGRA2RGBA if arr.shape[2] == 4 else cv2.COLOR_BGR2RGB)
-    if arr is None:
-        import imageio.v3 as iio
-
-        arr = np.asarray(iio.imread(path))
-    return arr
-
-
 def write_png(path, arr: np.ndarray) -> None:
     """Write an 8- or 16-bit greyscale/RGB PNG (OpenCV: Pillow cannot write 16-bit RGB)."""
     import cv2
@@ -146,19 +107,8 @@ def write_png(path, arr: np.ndarray) -> None:
         raise SkinrenderError(f"could not write PNG '{path}'")
 
 
-def _read_image(path: Path) -> tuple[np.ndarray, int]:
-    try:
-        arr = read_image_array(path)
-    except Exception as exc:
-        raise SkinrenderError(f"cannot read image '{path}': {exc}; is it a valid image file?") from exc
-    if path.suffix.lower() == ".exr" and np.issubdtype(arr.dtype, np.floating):
-
-        arr = encode_srgb(np.clip(arr[..., :3] if arr.ndim == 3 and arr.shape[2] > 4 else arr, 0, 1).astype(np.float32))
-    depth = 16 if arr.dtype == np.uint16 else 8
-    return arr, depth
-
-
 def read_video_frames(path: Path) -> Iterator[np.ndarray]:
+    """Decode a video's frames as float32 RGB code values (0-255; 10/12/16-bit sources / 257)."""
     import av
 
     try:
@@ -204,7 +154,7 @@ def open_source(path: str | os.PathLike) -> Source:
         first = next(read_video_frames(p), None)
         if first is None:
             raise SkinrenderError(f"video '{p}' holds no frames")
-        check_rgb(first, f"video '{p}'")
+        check_rgb_image(first / np.float32(255.0), f"video '{p}'")
         depth = 16 if any(d in pix for d in ("16", "12", "10")) else 8
         return Source(p, "video", float(rate), n, first.shape[0], first.shape[1], first, depth, {"pix_fmt": pix})
     if suffix not in IMAGE_SUFFIXES:
@@ -212,8 +162,7 @@ def open_source(path: str | os.PathLike) -> Source:
             f"'{p}' has an unknown type '{suffix}'; images: {', '.join(sorted(IMAGE_SUFFIXES))}; "
             f"videos: {', '.join(sorted(VIDEO_SUFFIXES))}"
         )
-    arr, depth = _read_image(p)
-    check_rgb(arr, f"image '{p}'")
+    arr, depth = read_srgb_image(p, "image")
     first = _to_code_values(arr)
     return Source(p, "image", None, None, first.shape[0], first.shape[1], first, depth)
 
@@ -283,7 +232,7 @@ class FrameWriter:
                 LossWarning,
                 stacklevel=2,
             )
-        self.tmp = _tmp_name(self.target) if self.is_video else self.target.with_name(f".{self.target.name}.part-{os.getpid()}")
+        self.tmp = temporary_name(self.target) if self.is_video else self.target.with_name(f".{self.target.name}.part-{os.getpid()}")
         self._container = None
         self._stream = None
 
@@ -386,6 +335,3 @@ class FrameWriter:
             "encoding": "linear" if self.frame_format == "exr" else "sRGB",
         }
 
-
-def open_writer(target, **kw) -> FrameWriter:
-    return FrameWriter(Path(target), **kw)

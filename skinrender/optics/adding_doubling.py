@@ -51,8 +51,8 @@ import numpy as np
 
 from skinrender.errors import SkinrenderError
 
-__all__ = ["Quadrature", "quadrature", "Slab", "SlabRT", "layer_matrices", "add_layers", "slab_rt",
-           "optical_slab"]
+__all__ = ["Quadrature", "quadrature", "Slab", "SlabRT", "layer_matrices", "add_layers", "boundary_arrays",
+           "add_boundary_config_a", "add_boundary_config_b", "slab_rt", "optical_slab"]
 
 # Wiscombe's starting-layer criterion and the doubling cap, as in iadpython.start / iadpython.combine.
 _IGI_MAX_THICKNESS = 1e-4
@@ -102,8 +102,11 @@ def _redistribution(g: float, n_tissue: float, quad_pts: int) -> tuple[np.ndarra
     return np.asarray(hp, float), np.asarray(hm, float)
 
 
-def _boundary_arrays(q: Quadrature, n_slide: float, top: bool):
-    """Diagonal Fresnel arrays air/slide/tissue (``iadpython.start.boundary_layer``)."""
+def boundary_arrays(q: Quadrature, n_slide: float, top: bool):
+    """Diagonal Fresnel arrays ``(R01, R10, T01, T10)`` of the air/slide/tissue boundary, one value per
+    quadrature angle of ``q`` (``iadpython.start.boundary_layer``; ``top=False``: the boundary below the
+    tissue, returned as ``(R23, R32, T23, T32)``).  They are the diagonals of the boundary's matrices, to be
+    combined with a layer by :func:`add_boundary_config_a` / :func:`add_boundary_config_b`."""
     import iadpython
 
     s = iadpython.Sample(n=q.n_tissue, n_above=n_slide, n_below=n_slide, quad_pts=q.quad_pts)
@@ -230,16 +233,28 @@ def add_layers(top, bottom, c):
     return R02, R20, T02, T20
 
 
-def _config_a(R12, R21, T12, T21, R10, T01):
-    """``iadpython.combine._add_boundary_config_a`` for stacked matrices and boundary arrays."""
+def add_boundary_config_a(R12, R21, T12, T21, R10, T01):
+    """A boundary (diagonal arrays ``R10``, ``T01``) above a layer (matrices ``R12, R21, T12, T21``, stacked
+    ``(..., n, n)``): ``(R20, T02)`` of the combination (``iadpython.combine._add_boundary_config_a``)::
+
+        X = I - diag(R10) R12
+        R20 = T12 X^-1 diag(R10) T21 + R21,     T02 = T12 X^-1 diag(T01)
+    """
     n = R12.shape[-1]
     X = np.eye(n) - R10[:, None] * R12
     temp = _sw(np.linalg.solve(_sw(X), _sw(np.broadcast_to(T12, X.shape))))  # T12 X^-1
     return (temp * R10) @ T21 + R21, temp * T01
 
 
-def _config_b(R12, T21, R01, R10, T01, T10, c, specular=True):
-    """``iadpython.combine._add_boundary_config_b``; ``specular=False`` omits the R01 surface term."""
+def add_boundary_config_b(R12, T21, R01, R10, T01, T10, c, specular=True):
+    """The other two matrices of a boundary above a layer: ``(R02, T20)``
+    (``iadpython.combine._add_boundary_config_b``), with ``c = 2 nu_i w_i``::
+
+        X = I - R12 diag(R10)
+        T20 = diag(T10) X^-1 T21,     R02 = diag(T10) X^-1 R12 diag(T01) + diag(R01 / c^2)
+
+    ``specular=False`` omits the first-surface term ``diag(R01 / c^2)``.
+    """
     n = R12.shape[-1]
     X = np.eye(n) - R12 * R10
     temp = _sw(np.linalg.solve(_sw(X), np.broadcast_to(np.diag(T10), X.shape)))  # diag(T10) X^-1
@@ -311,14 +326,14 @@ def slab_rt(layers: Sequence[Slab], n_tissue: float = 1.0, *, n_slide: float = 1
     if not boundaries:
         ur1, ut1, uru, utu = _fluxes(R02, T02, q)
         return SlabRT(ur1, ut1, uru, utu, zeros, zeros)
-    R01, R10, T01, T10 = _boundary_arrays(q, float(n_slide), top=True)
-    R20n, T02n = _config_a(R02, R20, T02, T20, R10, T01)
-    R02n, T20n = _config_b(R02, T20, R01, R10, T01, T10, c)
+    R01, R10, T01, T10 = boundary_arrays(q, float(n_slide), top=True)
+    R20n, T02n = add_boundary_config_a(R02, R20, T02, T20, R10, T01)
+    R02n, T20n = add_boundary_config_b(R02, T20, R01, R10, T01, T10, c)
     if bottom == "air":
-        R23, R32, T23, T32 = _boundary_arrays(q, float(n_slide), top=False)
+        R23, R32, T23, T32 = boundary_arrays(q, float(n_slide), top=False)
         # iadpython.combine.add_slide_below
-        R02f, T20f = _config_a(R20n, R02n, T20n, T02n, R23, T32)
-        R20f, T02f = _config_b(R20n, T02n, R32, R23, T32, T23, c)
+        R02f, T20f = add_boundary_config_a(R20n, R02n, T20n, T02n, R23, T32)
+        R20f, T02f = add_boundary_config_b(R20n, T02n, R32, R23, T32, T23, c)
         R02n, T02n = R02f, T02f
     ur1, ut1, uru, utu = _fluxes(R02n, T02n, q)
     k = q.k_escape

@@ -33,13 +33,14 @@ import numpy as np
 
 from skinrender.errors import SkinrenderError
 from skinrender.optics import chromophores as ch
-from skinrender.optics.adding_doubling import (SlabRT, _boundary_arrays, _config_a, _config_b, layer_matrices, optical_slab,
-                              quadrature, slab_rt)
+from skinrender.optics.adding_doubling import (SlabRT, add_boundary_config_a, add_boundary_config_b, boundary_arrays,
+                                               layer_matrices, optical_slab, quadrature, slab_rt)
 
 __all__ = [
     "SkinLayerModel", "DEFAULT_MODEL", "MODEL_VERSION",
     "FITZPATRICK_MELANIN", "DEFAULT_BLOOD_FRACTION", "DEFAULT_SO2",
     "skin_optical_properties", "skin_rt", "skin_reflectance", "specular_reflectance_normal",
+    "epidermis_under_air", "dermis_reflection", "combine_normal_incidence",
 ]
 
 #: Bump when a formula or constant of the model changes (part of the LUT hash).
@@ -146,29 +147,33 @@ def _layer_slabs(wavelength_nm, melanin_fraction, blood_fraction, so2, model):
     return epi, der
 
 
-def _epidermis_under_air(wavelength_nm, melanin_fraction, model: SkinLayerModel):
+def epidermis_under_air(wavelength_nm, melanin_fraction, model: SkinLayerModel):
     """(R02, R20, T02, T20) of air boundary + epidermis (``iadpython.combine.add_slide_above``),
-    first-surface term omitted; shape ``broadcast(wavelength, melanin) + (n, n)``."""
+    first-surface term omitted; shape ``broadcast(wavelength, melanin) + (n, n)``.
+
+    ``wavelength_nm`` in nm, ``melanin_fraction`` the epidermal melanosome volume fraction; the top part
+    of :func:`combine_normal_incidence` (the look-up table builds it once per melanin value)."""
     q = quadrature(model.refractive_index, model.quad_pts)
     epi, _ = _layer_slabs(wavelength_nm, melanin_fraction, 0.0, 1.0, model)
     Re, Te = layer_matrices(epi.albedo, epi.optical_thickness, epi.g, q)
     if q.n_tissue == 1.0:
         return Re, Re, Te, Te
-    R01, R10, T01, T10 = _boundary_arrays(q, 1.0, top=True)
-    R20e, T02e = _config_a(Re, Re, Te, Te, R10, T01)
-    R02e, T20e = _config_b(Re, Te, R01, R10, T01, T10, q.twonuw, specular=False)
+    R01, R10, T01, T10 = boundary_arrays(q, 1.0, top=True)
+    R20e, T02e = add_boundary_config_a(Re, Re, Te, Te, R10, T01)
+    R02e, T20e = add_boundary_config_b(Re, Te, R01, R10, T01, T10, q.twonuw, specular=False)
     return R02e, R20e, T02e, T20e
 
 
-def _dermis_reflection(wavelength_nm, blood_fraction, so2, model: SkinLayerModel):
-    """Reflection matrix of the semi-infinite dermis; shape ``broadcast(wl, blood, so2) + (n, n)``."""
+def dermis_reflection(wavelength_nm, blood_fraction, so2, model: SkinLayerModel):
+    """Reflection matrix of the dermis (``blood_fraction`` by volume, oxygen saturation ``so2`` in [0, 1])
+    on the quadrature of ``model``; shape ``broadcast(wavelength_nm, blood, so2) + (n, n)``."""
     q = quadrature(model.refractive_index, model.quad_pts)
     _, der = _layer_slabs(wavelength_nm, 0.0, blood_fraction, so2, model)
     Rd, _ = layer_matrices(der.albedo, der.optical_thickness, der.g, q)
     return Rd
 
 
-def _combine_normal(top, Rd, model: SkinLayerModel) -> np.ndarray:
+def combine_normal_incidence(top, Rd, model: SkinLayerModel) -> np.ndarray:
     """R_d (normal incidence) of ``top`` = (R02e, R20e, T02e, T20e) over a dermis of reflection ``Rd``::
 
         R = R02e + T20e (E - R_d C R20e)^-1 R_d C T02e     (iadpython.combine.add_layers_basic)
@@ -195,9 +200,9 @@ def _diffuse_reflectance_normal_semi_infinite(wavelength_nm, melanin_fraction, b
     """
     if not math.isinf(model.dermis_thickness_mm):
         raise SkinrenderError("this path needs a semi-infinite dermis")
-    top = _epidermis_under_air(wavelength_nm, melanin_fraction, model)
-    Rd = _dermis_reflection(wavelength_nm, blood_fraction, so2, model)
-    return _combine_normal(top, Rd, model)
+    top = epidermis_under_air(wavelength_nm, melanin_fraction, model)
+    Rd = dermis_reflection(wavelength_nm, blood_fraction, so2, model)
+    return combine_normal_incidence(top, Rd, model)
 
 
 def specular_reflectance_normal(model: SkinLayerModel = DEFAULT_MODEL) -> float:

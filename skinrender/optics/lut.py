@@ -42,8 +42,8 @@ import numpy as np
 from skinrender.io.atomic import atomic_path
 from skinrender.errors import SkinrenderError
 from skinrender.optics.layers import (DEFAULT_BLOOD_FRACTION, DEFAULT_MODEL, DEFAULT_SO2, FITZPATRICK_MELANIN, MODEL_VERSION,
-                     SkinLayerModel, _combine_normal, _dermis_reflection, _epidermis_under_air, skin_reflectance,
-                     specular_reflectance_normal)
+                                      SkinLayerModel, combine_normal_incidence, dermis_reflection, epidermis_under_air,
+                                      skin_reflectance, specular_reflectance_normal)
 
 __all__ = ["SkinLUT", "build_lut", "load_lut", "default_lut_path", "lut_grid", "skin_reflectance",
            "FITZPATRICK_MELANIN", "DEFAULT_BLOOD_FRACTION", "DEFAULT_SO2", "LUT_FORMAT_VERSION"]
@@ -208,10 +208,10 @@ def build_lut(path=None, *, fast: bool = False, progress: bool = True,
         iterator = tqdm(iterator, desc="skin LUT (adding-doubling)", unit="wavelength")
     chunk = 8  # melanin values per combination: bounds the (chunk, B, S, n, n) temporaries to ~100 MB
     for w in iterator:
-        top = _epidermis_under_air(wl[w], mel, model)       # (M, 1, 1, n, n) each
-        Rd = _dermis_reflection(wl[w], blood, so2, model)   # (B, S, n, n)
+        top = epidermis_under_air(wl[w], mel, model)       # (M, 1, 1, n, n) each
+        Rd = dermis_reflection(wl[w], blood, so2, model)   # (B, S, n, n)
         for m0 in range(0, mel.shape[0], chunk):
-            out[w, m0:m0 + chunk] = _combine_normal(tuple(x[m0:m0 + chunk] for x in top), Rd, model)
+            out[w, m0:m0 + chunk] = combine_normal_incidence(tuple(x[m0:m0 + chunk] for x in top), Rd, model)
     seconds = time.perf_counter() - t0
     if not np.all(np.isfinite(out)) or out.min() < 0 or out.max() > 1:
         raise SkinrenderError("the adding-doubling table left [0, 1]; this is a bug, please report it")

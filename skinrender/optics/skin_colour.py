@@ -99,6 +99,8 @@ def fitzpatrick_from_melanin(melanin_fraction: float) -> str:
 
 
 def get_lut(lut):
+    """``lut`` when it is a :class:`~skinrender.optics.lut.SkinLUT` (has ``lookup`` and ``wavelength_nm``), the
+    default table (:func:`~skinrender.optics.lut.load_lut`) when it is None; anything else raises."""
     if lut is None:
         from skinrender.optics.lut import load_lut
 
@@ -217,6 +219,48 @@ def _chroma_features(rgb: np.ndarray) -> np.ndarray:
     return np.stack([np.log(rgb[..., 0] / rgb[..., 1]), np.log(rgb[..., 2] / rgb[..., 1])], axis=-1)
 
 
+def _observed_linear(skin_rgb_srgb_encoded) -> np.ndarray:
+    """A mean skin colour, 3 sRGB-encoded values in [0, 1] (integers: 8-bit codes / 255), decoded to linear."""
+    obs = np.asarray(skin_rgb_srgb_encoded)
+    if obs.shape != (3,):
+        raise SkinrenderError(f"skin colour must be 3 values (R, G, B); got shape {obs.shape}")
+    if np.issubdtype(obs.dtype, np.integer):
+        obs = obs.astype(np.float64) / 255.0
+    obs = obs.astype(np.float64)
+    if not np.all(np.isfinite(obs)) or obs.min() < 0 or obs.max() > 1:
+        raise SkinrenderError("skin colour must be sRGB-encoded values in [0, 1] (divide 8-bit values by 255)")
+    c = decode_srgb(obs)
+    if c.min() <= 0:
+        raise SkinrenderError(f"skin colour {obs.tolist()} has a zero channel: no chromaticity to match")
+    return c
+
+
+def _refine_melanin(err, m_best: float, b_best: float, err_best: float, m_range, b_range,
+                    fit_blood: bool) -> tuple[float, float]:
+    """Refine a grid optimum ``(m_best, b_best)`` of ``err(m, b)``: bounded Brent in melanin within one grid
+    step (0.0025), or with ``fit_blood`` Nelder-Mead in ``(m, ln b)`` clipped to the ranges; the refined
+    point is kept only if it is no worse than ``err_best``."""
+    from scipy.optimize import minimize, minimize_scalar
+
+    (m_lo, m_hi), (b_lo, b_hi) = m_range, b_range
+    if not fit_blood:
+        lo, hi = max(m_lo, m_best - 0.0025), min(m_hi, m_best + 0.0025)
+        res = minimize_scalar(lambda m: err(m, b_best), bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-6})
+        return (float(res.x) if res.fun <= err_best else m_best), b_best
+
+    def f2(x):
+        m = float(np.clip(x[0], m_lo, m_hi))
+        b = float(np.clip(math.exp(x[1]), b_lo, b_hi))
+        return err(m, b)
+
+    res = minimize(f2, [m_best, math.log(b_best)], method="Nelder-Mead",
+                   options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 400})
+    if res.fun <= err_best:
+        return float(np.clip(res.x[0], m_lo, m_hi)), float(np.clip(math.exp(res.x[1]), b_lo, b_hi))
+    return m_best, b_best
+
+
 def estimate_melanin(skin_rgb_srgb_encoded, *, illuminant: str = "D65", sensor: str = "srgb", lut=None,
                      blood_fraction: float = DEFAULT_BLOOD_FRACTION, so2: float = DEFAULT_SO2,
                      fit_blood: bool = False) -> tuple[float, dict]:
@@ -238,26 +282,13 @@ def estimate_melanin(skin_rgb_srgb_encoded, *, illuminant: str = "D65", sensor: 
     the melanin range: the colour is outside what the model can produce, and ``fit_error`` says by how
     much), ``illuminant``, ``sensor``.
     """
-    from scipy.optimize import minimize, minimize_scalar
-
     lut = get_lut(lut)
-    obs = np.asarray(skin_rgb_srgb_encoded)
-    if obs.shape != (3,):
-        raise SkinrenderError(f"skin colour must be 3 values (R, G, B); got shape {obs.shape}")
-    if np.issubdtype(obs.dtype, np.integer):
-        obs = obs.astype(np.float64) / 255.0
-    obs = obs.astype(np.float64)
-    if not np.all(np.isfinite(obs)) or obs.min() < 0 or obs.max() > 1:
-        raise SkinrenderError("skin colour must be sRGB-encoded values in [0, 1] (divide 8-bit values by 255)")
-    c = decode_srgb(obs)
-    if c.min() <= 0:
-        raise SkinrenderError(f"skin colour {obs.tolist()} has a zero channel: no chromaticity to match")
+    c = _observed_linear(skin_rgb_srgb_encoded)
     f_obs = _chroma_features(c)
     wl = np.asarray(lut.wavelength_nm, dtype=np.float64)
     K = response_matrix(wl, illuminant, sensor)
     m_lo, m_hi = float(lut.melanin_fraction[0]), float(lut.melanin_fraction[-1])
-    b_lo, b_hi = float(lut.blood_fraction[0]), float(lut.blood_fraction[-1])
-    b_lo = max(b_lo, 1e-4)
+    b_lo, b_hi = max(float(lut.blood_fraction[0]), 1e-4), float(lut.blood_fraction[-1])
 
     def model(m, b):
         return lut.lookup(wl, m, b, so2) @ K
@@ -266,31 +297,12 @@ def estimate_melanin(skin_rgb_srgb_encoded, *, illuminant: str = "D65", sensor: 
         return float(np.linalg.norm(_chroma_features(model(m, b)) - f_obs))
 
     mel_grid = np.arange(m_lo, m_hi + 1e-12, 0.0025)
-    if fit_blood:
-        blood_grid = np.geomspace(b_lo, b_hi, 25)
-    else:
-        blood_grid = np.array([float(blood_fraction)])
+    blood_grid = np.geomspace(b_lo, b_hi, 25) if fit_blood else np.array([float(blood_fraction)])
     spectra = lut.lookup(wl[None, None, :], mel_grid[:, None, None], blood_grid[None, :, None], so2)
     errs = np.linalg.norm(_chroma_features(spectra @ K) - f_obs, axis=-1)
     i, j = np.unravel_index(int(np.argmin(errs)), errs.shape)
-    m_best, b_best = float(mel_grid[i]), float(blood_grid[j])
-    if not fit_blood:
-        lo, hi = max(m_lo, m_best - 0.0025), min(m_hi, m_best + 0.0025)
-        res = minimize_scalar(lambda m: err(m, b_best), bounds=(lo, hi), method="bounded",
-                              options={"xatol": 1e-6})
-        if res.fun <= errs[i, j]:
-            m_best = float(res.x)
-    else:
-        def f2(x):
-            m = float(np.clip(x[0], m_lo, m_hi))
-            b = float(np.clip(math.exp(x[1]), b_lo, b_hi))
-            return err(m, b)
-
-        res = minimize(f2, [m_best, math.log(b_best)], method="Nelder-Mead",
-                       options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 400})
-        if res.fun <= errs[i, j]:
-            m_best = float(np.clip(res.x[0], m_lo, m_hi))
-            b_best = float(np.clip(math.exp(res.x[1]), b_lo, b_hi))
+    m_best, b_best = _refine_melanin(err, float(mel_grid[i]), float(blood_grid[j]), float(errs[i, j]),
+                                     (m_lo, m_hi), (b_lo, b_hi), fit_blood)
     C = model(m_best, b_best)
     e = float(C @ c / (C @ C))
     info = {

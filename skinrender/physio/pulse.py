@@ -15,8 +15,9 @@ Every waveform this module returns is the **blood-volume pulse** p(t):
   ``Pulse.params["peak_to_peak"]`` (a unit-std sine has 2*sqrt(2) = 2.83).
 
 A camera or PPG sensor sees *less* light at systole (more absorbing blood), so
-a measured intensity is proportional to ``-p(t)`` plus a constant.  Callers
-that darken skin at systole apply that sign themselves.
+a measured intensity is proportional to ``-p(t)`` plus a constant.  The photo
+animation applies that sign in one place,
+:func:`skinrender.post.compose.intensity_pulse`.
 
 Beats and phase
 ---------------
@@ -207,11 +208,6 @@ class Pulse:
             )
         object.__setattr__(self, "heart_rate_bpm", float(self.heart_rate_bpm))
         object.__setattr__(self, "params", _jsonable(dict(self.params)))
-
-    @property
-    def rr_intervals_s(self) -> np.ndarray:
-        """Beat-to-beat intervals, ``np.diff(beat_times_s)``."""
-        return np.diff(self.beat_times_s)
 
     def to_dict(self) -> dict:
         """JSON-safe dictionary (for sidecar files); inverse of :meth:`from_dict`.
@@ -562,16 +558,9 @@ def _validate_modulation(hr, hrv_sd_ms, respiration_rate_bpm, rsa_depth, amp_dep
     return hrv, resp, vals["rsa_depth"], vals["resp_amplitude_depth"], vals["resp_baseline_depth"]
 
 
-def _synthesize(kind, t_s, heart_rate_bpm, hrv_sd_ms, respiration_rate_bpm, rsa_depth, seed,
-                resp_amplitude_depth, resp_baseline_depth, systole_scaling, beat_times_s):
-    hr = _check_heart_rate(heart_rate_bpm)
-    t = _check_times(t_s)
-    alpha = _systole_exponent(systole_scaling)
-    hrv, resp, rsa, amp_d, base_d = _validate_modulation(
-        hr, hrv_sd_ms, respiration_rate_bpm, rsa_depth, resp_amplitude_depth, resp_baseline_depth
-    )
-    seed = _check_seed(seed)
-    t_min, t_max = float(t.min()), float(t.max())
+def _onsets_for(t_min, t_max, hr, hrv, resp, rsa, seed, beat_times_s):
+    """Beat onsets covering ``[t_min, t_max]``: the given ``beat_times_s`` (checked), else IPFM + jitter
+    (:func:`_beat_onsets`); and the seed used (a fresh one is drawn for HRV without ``seed``)."""
     if beat_times_s is not None:
         onsets = _check_times(beat_times_s, strictly_increasing=True, min_len=2)
         if onsets[0] > t_min or onsets[-1] <= t_max:
@@ -579,24 +568,49 @@ def _synthesize(kind, t_s, heart_rate_bpm, hrv_sd_ms, respiration_rate_bpm, rsa_
                 "beat_times_s must start at or before min(t_s) and end after max(t_s) (pass Pulse.beat_times_s "
                 "of a pulse computed for the same times)"
             )
-        seed_used = seed
-    else:
-        seed_used = seed
-        if hrv > 0 and seed_used is None:
-            seed_used = int(np.random.SeedSequence().generate_state(1)[0])
-        onsets = _beat_onsets(t_min, t_max, hr, hrv, resp, rsa, seed_used)
+        return onsets, seed
+    if hrv > 0 and seed is None:
+        seed = int(np.random.SeedSequence().generate_state(1)[0])
+    return _beat_onsets(t_min, t_max, hr, hrv, resp, rsa, seed), seed
+
+
+def _beat_shape(kind: str, hr: float, systole_scaling):
+    """``(shape(u, rr_k), phase_offset)``: the beat shape at phase ``u`` of a beat lasting ``rr_k`` -- the
+    data template (:func:`_data_shape`), or for the sine ``sqrt(2) cos(2 pi (u - u1))`` with ``u1`` where the
+    data beat's first harmonic peaks (:func:`_fundamental_peak_phase`; ``phase_offset`` = ``u1``, None for data)."""
+    if kind == "data":
+        return (lambda u, rr_k: _data_shape(u, rr_k, systole_scaling)), None
+    phase_offset = _fundamental_peak_phase(60.0 / hr, "bazett")
+    return (lambda u, rr_k: _SQRT2 * np.cos(2 * np.pi * (u - phase_offset))), phase_offset
+
+
+def _kind_params(kind: str, systole_scaling, alpha: float, phase_offset) -> dict:
+    """The waveform-specific part of :attr:`Pulse.params`: the template's provenance, or the sine's phase."""
+    if kind != "data":
+        return {"phase_offset": phase_offset,
+                "phase_offset_note": "sine peaks where the data beat's first harmonic peaks"}
+    tpl, sha = _template_cached()[:2]
+    return {"systole_scaling": systole_scaling, "systole_exponent": alpha,
+            "template": {"file": "skinrender/data/pulse_template.json", "sha256": sha,
+                         "source_file": tpl["provenance"]["source_file"]}}
+
+
+def _synthesize(kind, t_s, heart_rate_bpm, hrv_sd_ms, respiration_rate_bpm, rsa_depth, seed,
+                resp_amplitude_depth, resp_baseline_depth, systole_scaling, beat_times_s):
+    """The body of :func:`data_pulse` and :func:`sine_pulse` (``kind`` = ``"data"`` or ``"sine"``): beat
+    onsets, the beat shape in beat phase with respiratory modulation (module docstring), normalised to zero
+    mean and unit std over the whole beats on a dense midpoint grid."""
+    hr = _check_heart_rate(heart_rate_bpm)
+    t = _check_times(t_s)
+    alpha = _systole_exponent(systole_scaling)
+    hrv, resp, rsa, amp_d, base_d = _validate_modulation(
+        hr, hrv_sd_ms, respiration_rate_bpm, rsa_depth, resp_amplitude_depth, resp_baseline_depth
+    )
+    onsets, seed_used = _onsets_for(float(t.min()), float(t.max()), hr, hrv, resp, rsa, _check_seed(seed),
+                                    beat_times_s)
     rr = np.diff(onsets)
     f_r = 0.0 if resp is None else resp / 60.0
-
-    if kind == "data":
-        def shape(u, rr_k):
-            return _data_shape(u, rr_k, systole_scaling)
-        phase_offset = None
-    else:
-        phase_offset = _fundamental_peak_phase(60.0 / hr, "bazett")
-
-        def shape(u, rr_k):
-            return _SQRT2 * np.cos(2 * np.pi * (u - phase_offset))
+    shape, phase_offset = _beat_shape(kind, hr, systole_scaling)
 
     def evaluate(tt):
         k = np.clip(np.searchsorted(onsets, tt, side="right") - 1, 0, len(rr) - 1)
@@ -614,8 +628,6 @@ def _synthesize(kind, t_s, heart_rate_bpm, hrv_sd_ms, respiration_rate_bpm, rsa_
     yd = evaluate(dense)
     mean, std = float(yd.mean()), float(yd.std())
     value = (evaluate(t) - mean) / std
-    ptp = float((yd.max() - yd.min()) / std)
-
     params = {
         "waveform": kind,
         "heart_rate_bpm": hr,
@@ -629,22 +641,11 @@ def _synthesize(kind, t_s, heart_rate_bpm, hrv_sd_ms, respiration_rate_bpm, rsa_
         "n_beats": int(len(rr)),
         "rr_mean_s": float(rr.mean()),
         "rr_sd_ms": float(rr.std(ddof=1) * 1000.0) if len(rr) > 1 else 0.0,
-        "peak_to_peak": ptp,
+        "peak_to_peak": float((yd.max() - yd.min()) / std),
         "normalisation": {"mean": mean, "std": std, "over_s": [float(onsets[0]), float(onsets[-1])]},
         "sign_convention": "blood-volume pulse, systole positive, zero mean, unit std over whole beats",
+        **_kind_params(kind, systole_scaling, alpha, phase_offset),
     }
-    if kind == "data":
-        tpl, sha = _template_cached()[:2]
-        params["systole_scaling"] = systole_scaling
-        params["systole_exponent"] = alpha
-        params["template"] = {
-            "file": "skinrender/data/pulse_template.json",
-            "sha256": sha,
-            "source_file": tpl["provenance"]["source_file"],
-        }
-    else:
-        params["phase_offset"] = phase_offset
-        params["phase_offset_note"] = "sine peaks where the data beat's first harmonic peaks"
     return Pulse(t_s=t, value=value, heart_rate_bpm=hr, beat_times_s=onsets, kind=kind, params=params)
 
 
@@ -841,42 +842,33 @@ def detect_beats(t_s, value, *, heart_rate_bpm=None, peak_indices=None):
 # --------------------------------------------------------------------------- #
 # Recordings
 # --------------------------------------------------------------------------- #
-def read_pulse_csv(csv_path):
-    """Read a pulse recording: CSV with a header row; returns ``(t_s, value)``.
+_ACCEPTED_COLUMNS = (f"time column one of {TIME_COLUMNS_S} (seconds) or {TIME_COLUMNS_MS} (milliseconds), "
+                     f"value column one of {VALUE_COLUMNS}")
 
-    Accepted headers (case-insensitive, surrounding spaces ignored): time in
-    seconds ``t_s``, ``time_s``, ``time``, ``t``, ``seconds``; or in
-    milliseconds ``t_ms``, ``time_ms``; value ``value``, ``ppg``, ``bvp``,
-    ``pulse``, ``pleth``, ``signal``.  Other columns are ignored; lines starting
-    with ``#`` and blank lines are skipped; the delimiter is ``,`` (or ``;`` /
-    tab when the header uses it).  Times must be strictly increasing, values
-    finite, the recording at least MIN_RECORDING_S = 4.5 s long and sampled at
-    >= 10 Hz.  Anything else raises :class:`SkinrenderError`.
-    """
-    path = Path(os.fspath(csv_path))
-    if not path.is_file():
-        raise SkinrenderError(f"pulse recording {str(path)!r} not found; pass the path of a CSV file")
+
+def _csv_table(path: Path) -> tuple[list[int], list[list[str]]]:
+    """Line numbers and rows of a recording's CSV, comments (``#``) and blank lines skipped; the delimiter is
+    ``,``, else ``;`` or tab when the header line uses it."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise SkinrenderError(f"cannot read pulse recording {str(path)!r}: {exc}") from None
     lines = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1) if ln.strip() and not ln.lstrip().startswith("#")]
-    accepted = (f"time column one of {TIME_COLUMNS_S} (seconds) or {TIME_COLUMNS_MS} (milliseconds), "
-                f"value column one of {VALUE_COLUMNS}")
     if not lines:
-        raise SkinrenderError(f"pulse recording {str(path)!r} is empty; expected a header row with {accepted}")
+        raise SkinrenderError(f"pulse recording {str(path)!r} is empty; expected a header row with {_ACCEPTED_COLUMNS}")
     header_line = lines[0][1]
     delim = ","
     if "," not in header_line:
         delim = ";" if ";" in header_line else ("\t" if "\t" in header_line else ",")
-    rows = list(csv.reader([ln for _, ln in lines], delimiter=delim))
-    header = [h.strip().lower() for h in rows[0]]
+    return [n for n, _ in lines], list(csv.reader([ln for _, ln in lines], delimiter=delim))
+
+
+def _csv_columns(path: Path, header_row: list[str]) -> tuple[int, float, int]:
+    """``(time column, its scale to seconds, value column)`` from the header (case-insensitive)."""
+    header = [h.strip().lower() for h in header_row]
 
     def find(names):
-        for name in names:
-            if name in header:
-                return header.index(name)
-        return None
+        return next((header.index(name) for name in names if name in header), None)
 
     i_t, scale = find(TIME_COLUMNS_S), 1.0
     if i_t is None:
@@ -885,24 +877,13 @@ def read_pulse_csv(csv_path):
     if i_t is None or i_v is None:
         missing = "time" if i_t is None else "value"
         raise SkinrenderError(
-            f"pulse recording {str(path)!r}: no {missing} column in header {rows[0]}; expected {accepted}"
+            f"pulse recording {str(path)!r}: no {missing} column in header {header_row}; expected {_ACCEPTED_COLUMNS}"
         )
-    t_list, v_list = [], []
-    for (line_no, _), row in zip(lines[1:], rows[1:]):
-        if len(row) <= max(i_t, i_v):
-            raise SkinrenderError(f"pulse recording {str(path)!r}, line {line_no}: too few columns in {row}")
-        try:
-            tv, vv = float(row[i_t]), float(row[i_v])
-        except ValueError:
-            raise SkinrenderError(
-                f"pulse recording {str(path)!r}, line {line_no}: non-numeric entry in {row}; time and value must be numbers"
-            ) from None
-        if not (math.isfinite(tv) and math.isfinite(vv)):
-            raise SkinrenderError(f"pulse recording {str(path)!r}, line {line_no}: NaN or infinite entry in {row}")
-        t_list.append(tv * scale)
-        v_list.append(vv)
-    t = np.asarray(t_list)
-    v = np.asarray(v_list)
+    return i_t, scale, i_v
+
+
+def _check_recording(path: Path, t: np.ndarray, v: np.ndarray) -> None:
+    """Length, time order, duration (``MIN_RECORDING_S``), rate (``MIN_RECORDING_RATE_HZ``) and a varying value."""
     if t.size < 2:
         raise SkinrenderError(f"pulse recording {str(path)!r} is too short: {t.size} sample(s); "
                               f"need at least {MIN_RECORDING_S:g} s")
@@ -925,7 +906,70 @@ def read_pulse_csv(csv_path):
         )
     if float(np.std(v)) == 0.0:
         raise SkinrenderError(f"pulse recording {str(path)!r} has a constant value column; no pulse to use")
+
+
+def read_pulse_csv(csv_path):
+    """Read a pulse recording: CSV with a header row; returns ``(t_s, value)``.
+
+    Accepted headers (case-insensitive, surrounding spaces ignored): time in
+    seconds ``t_s``, ``time_s``, ``time``, ``t``, ``seconds``; or in
+    milliseconds ``t_ms``, ``time_ms``; value ``value``, ``ppg``, ``bvp``,
+    ``pulse``, ``pleth``, ``signal``.  Other columns are ignored; lines starting
+    with ``#`` and blank lines are skipped; the delimiter is ``,`` (or ``;`` /
+    tab when the header uses it).  Times must be strictly increasing, values
+    finite, the recording at least MIN_RECORDING_S = 4.5 s long and sampled at
+    >= 10 Hz.  Anything else raises :class:`SkinrenderError`.
+    """
+    path = Path(os.fspath(csv_path))
+    if not path.is_file():
+        raise SkinrenderError(f"pulse recording {str(path)!r} not found; pass the path of a CSV file")
+    line_numbers, rows = _csv_table(path)
+    i_t, scale, i_v = _csv_columns(path, rows[0])
+    t_list, v_list = [], []
+    for line_no, row in zip(line_numbers[1:], rows[1:]):
+        if len(row) <= max(i_t, i_v):
+            raise SkinrenderError(f"pulse recording {str(path)!r}, line {line_no}: too few columns in {row}")
+        try:
+            tv, vv = float(row[i_t]), float(row[i_v])
+        except ValueError:
+            raise SkinrenderError(
+                f"pulse recording {str(path)!r}, line {line_no}: non-numeric entry in {row}; time and value must be numbers"
+            ) from None
+        if not (math.isfinite(tv) and math.isfinite(vv)):
+            raise SkinrenderError(f"pulse recording {str(path)!r}, line {line_no}: NaN or infinite entry in {row}")
+        t_list.append(tv * scale)
+        v_list.append(vv)
+    t = np.asarray(t_list)
+    v = np.asarray(v_list)
+    _check_recording(path, t, v)
     return t, v
+
+
+def _loop_segment(tu, xu, fs, seg_start, length):
+    """The whole beats ``[seg_start, seg_start + length]`` of a uniformly sampled recording on a grid of
+    ``round(length fs)`` steps, less the straight line through its ends (so it loops seamlessly), normalised
+    to zero mean and unit std over one loop: ``(tau_grid, y, mean, std)``."""
+    n_seg = int(round(length * fs))
+    tau_grid = seg_start + np.arange(n_seg + 1) * (length / n_seg)
+    y = np.interp(tau_grid, tu, xu)
+    y = y - (y[0] + (y[-1] - y[0]) * (tau_grid - seg_start) / length)
+    body = y[:-1]  # one sample per grid step over whole beats (the last equals the first)
+    mean, std = float(body.mean()), float(body.std())
+    return tau_grid, (y - mean) / std, mean, std
+
+
+def _looped_onsets(rel_onsets_s, length_s, scale, t):
+    """Beat onsets in frame time of a loop of ``length_s`` recording seconds played ``scale`` times faster,
+    repeated over the periods that cover ``t``: from the beat containing ``min(t)`` to the onset after
+    ``max(t)``.  ``rel_onsets_s`` are the loop's onsets from its start, in recording seconds."""
+    rel = rel_onsets_s / scale
+    period = length_s / scale
+    j0 = math.floor(float(t.min()) / period) - 1
+    j1 = math.floor(float(t.max()) / period) + 1
+    all_on = np.concatenate([rel + j * period for j in range(j0, j1 + 1)])
+    first = int(np.searchsorted(all_on, t.min(), side="right")) - 1
+    last = int(np.argmax(all_on > t.max()))
+    return all_on[first: last + 1]
 
 
 def recorded_pulse(csv_path, t_s, *, heart_rate_bpm=None, invert=False) -> Pulse:
@@ -969,25 +1013,11 @@ def recorded_pulse(csv_path, t_s, *, heart_rate_bpm=None, invert=False) -> Pulse
             f"pulse recording {str(csv_path)!r} has a pulse rate of {hr_rec:.1f} BPM, outside the supported "
             f"{HR_MIN_BPM} to {HR_MAX_BPM} BPM"
         )
-    n_seg = int(round(length * fs))
-    tau_grid = seg_start + np.arange(n_seg + 1) * (length / n_seg)
-    y = np.interp(tau_grid, tu, xu)
-    y = y - (y[0] + (y[-1] - y[0]) * (tau_grid - seg_start) / length)
-    body = y[:-1]  # one sample per grid step over whole beats (the last equals the first)
-    mean, std = float(body.mean()), float(body.std())
-    y = (y - mean) / std
+    tau_grid, y, mean, std = _loop_segment(tu, xu, fs, seg_start, length)
     scale = 1.0 if target is None else target / hr_rec
     tau = seg_start + np.mod(t * scale, length)
     value = np.interp(tau, tau_grid, y)
-    # beat onsets in frame time, looped over the periods that cover t_s
-    rel = (onsets[:-1] - seg_start) / scale
-    period = length / scale
-    j0 = math.floor(float(t.min()) / period) - 1
-    j1 = math.floor(float(t.max()) / period) + 1
-    all_on = np.concatenate([rel + j * period for j in range(j0, j1 + 1)])
-    first = int(np.searchsorted(all_on, t.min(), side="right")) - 1
-    last = int(np.argmax(all_on > t.max()))
-    beat_times = all_on[first: last + 1]
+    beat_times = _looped_onsets(onsets[:-1] - seg_start, length, scale, t)
     raw = Path(os.fspath(csv_path)).read_bytes()
     params = {
         "waveform": "recorded",

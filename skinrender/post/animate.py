@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from skinrender import __version__
-from skinrender.io.atomic import json_default, _tmp_name, check_output_path
 from skinrender.errors import SkinrenderError
-from skinrender.post import color as color_mod
-from skinrender.post.compose import PAPER_GAMMA, Composer, gamma_for_green_percent, green_percent_for_gamma
-from skinrender.post.conditions import components
+from skinrender.io.atomic import check_output_path, json_default, temporary_name
 from skinrender.io.media import FrameWriter, Source, open_source
+from skinrender.post import color as color_mod
+from skinrender.post.compose import Composer, intensity_pulse, photo_amplitude, reference_green
+from skinrender.post.conditions import components
 
 __all__ = ["AnimateOptions", "animate", "companion_paths", "build_components"]
 
@@ -120,136 +120,160 @@ def _versions() -> dict:
     return out
 
 
+@dataclass
+class _Appearance:
+    """What one condition adds to the frames, resolved before any frame is written.
+
+    ``pulse_values`` is ``p(t)`` at the frame times; ``composer`` is None for the original condition.
+    """
+
+    pulse_values: np.ndarray
+    pulse_dict: dict | None
+    mask: np.ndarray
+    mask_info: dict
+    weights: np.ndarray
+    color_info: dict
+    gamma: float | None
+    green_pp_percent: float
+    composer: object | None
+
+
+def _appearance(src: Source, opts: AnimateOptions, comp: dict | None, t_s: np.ndarray, precomputed) -> _Appearance:
+    """Pulse, mask, colour and amplitude of the condition (:func:`build_components`, or ``precomputed``) and the
+    composer that applies them; the original condition changes nothing."""
+    if comp is None:  # original: unchanged frames, still with a sidecar
+        from skinrender.physio.pulse import HR_MAX_BPM, HR_MIN_BPM
+
+        if not HR_MIN_BPM <= opts.heart_rate_bpm <= HR_MAX_BPM:
+            raise SkinrenderError(f"--bpm must be within {HR_MIN_BPM}-{HR_MAX_BPM}, got {opts.heart_rate_bpm}")
+        return _Appearance(np.zeros_like(t_s), None, np.zeros((src.height, src.width), np.float32), {"method": "none"},
+                           np.zeros(3), {"spec": "none"}, 0.0, 0.0, None)
+    pulse, mask, mask_info, weights, color_info = (precomputed if precomputed is not None
+                                                   else build_components(src, opts, comp, t_s))
+    pulse_values = np.asarray(pulse.value, dtype=np.float64)
+    pp = float(np.ptp(pulse_values)) if len(pulse_values) > 1 else 0.0
+    relative = color_info.get("form") == "relative-linear"  # physical mode: the amplitude is physical
+    amp = photo_amplitude(weights, pp, reference_green(src.first_frame, mask), gamma=opts.gamma,
+                          green_pp_percent=opts.green_pp_percent, relative=relative)
+    if relative:
+        from skinrender.post.physical import RelativeComposer
+
+        color_info["scale"] = amp.scale
+        composer = RelativeComposer(mask, weights, amp.scale)
+    else:
+        composer = Composer(mask, weights, amp.gamma, opts.space)
+    return _Appearance(pulse_values, pulse.to_dict(), mask, mask_info, weights, color_info, amp.gamma,
+                       amp.green_pp_percent, composer)
+
+
+def _write_frames(writer: FrameWriter, frames, composer, intensity: np.ndarray, desc: str,
+                  progress: bool) -> tuple[float, float]:
+    """Compose frame ``n`` with ``Pulse_t = intensity[n]`` and write it, for every frame time.
+
+    Returns the seconds spent composing and encoding/writing; a video shorter than the frame times raises.
+    """
+    import time
+
+    from tqdm import tqdm
+
+    n_total = len(intensity)
+    bar = tqdm(total=n_total, desc=desc, unit="frame", disable=not progress, leave=False)
+    n = 0
+    t_compose = t_encode = 0.0
+    for frame in frames:
+        if n >= n_total:
+            break
+        t0 = time.perf_counter()
+        out = frame if composer is None else composer.apply(frame, intensity[n])
+        t1 = time.perf_counter()
+        writer.write(out)
+        t_encode += time.perf_counter() - t1
+        t_compose += t1 - t0
+        n += 1
+        bar.update()
+    bar.close()
+    if n != n_total:
+        raise SkinrenderError(f"the video ended after {n} of {n_total} frames; is it truncated?")
+    return t_compose, t_encode
+
+
+def _sidecar(src: Source, opts: AnimateOptions, comp: dict | None, fps: float, t_s: np.ndarray,
+             look: _Appearance, intensity: np.ndarray, output_description: dict, mask_name: str,
+             timing_s: dict) -> dict:
+    """The ground-truth record written next to every output (the pulse, mask, colour and amplitude used)."""
+    return {
+        "skinrender_version": __version__,
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "input": {"file": src.path.name, "kind": src.kind, "width": src.width, "height": src.height,
+                  "fps": src.fps, "bit_depth": src.bit_depth},
+        "output": output_description,
+        "condition": opts.condition,
+        "components": comp,
+        "heart_rate_bpm": float(opts.heart_rate_bpm) if comp is not None else None,
+        "fps": fps,
+        "n_frames": int(len(t_s)),
+        "gamma": look.gamma,
+        "green_pp_percent": look.green_pp_percent,
+        "color_weights_rgb": [float(v) for v in np.asarray(look.weights).reshape(-1)[:3]],
+        "color": look.color_info,
+        "space": opts.space,
+        "mask": {"file": mask_name, **look.mask_info, "mean": float(look.mask.mean()),
+                 "coverage": float((look.mask > 0.5).mean())},
+        "frames": {"t_s": [float(v) for v in t_s],
+                   "blood_volume_pulse": [float(v) for v in look.pulse_values],
+                   "intensity_pulse": [float(v) for v in intensity]},
+        "pulse": {k: v for k, v in (look.pulse_dict or {}).items() if k not in ("t_s", "value")},
+        "parameters": {k: v for k, v in asdict(opts).items()},
+        "conventions": CONVENTIONS,
+        "timing_s": timing_s,
+        "versions": _versions(),
+    }
+
+
 def animate(input_path, output_path, opts: AnimateOptions | None = None, *, progress: bool = True,
             precomputed=None) -> dict:
     """Animate ``input_path`` into ``output_path``; return the sidecar dict.
 
     ``output_path``: a video file (``.mkv`` lossless 16-bit FFV1, ``.mp4``) or a
     folder name for a frame sequence (``opts.frame_format``: png16, png8, exr).
+    ``precomputed``: the ``(pulse, mask, mask_info, weights, color_info)`` of
+    :func:`build_components`, to reuse across outputs.
     """
     import time
 
-    from tqdm import tqdm
+    from skinrender.post.masks import save_mask_png16
 
     t_start = time.perf_counter()
     opts = opts or AnimateOptions()
     output = Path(output_path)
     sidecar_path, mask_path = companion_paths(output)
-    check_output_path(output, opts.overwrite)
-    if output.suffix:
-        for p in (sidecar_path, mask_path):
-            check_output_path(p, opts.overwrite)
+    for p in (output, sidecar_path, mask_path) if output.suffix else (output,):
+        check_output_path(p, opts.overwrite)
     if opts.fps <= 0 or not np.isfinite(opts.fps):
         raise SkinrenderError(f"--fps must be positive, got {opts.fps}")
     src = open_source(input_path)
     t_s = _frame_times(src, opts)
     fps = opts.fps if src.kind == "image" else float(src.fps)
     comp = components(opts.condition, waveform=opts.waveform, mask=opts.mask, color=opts.color)
-
-    if comp is None:  # original: unchanged frames, still with a sidecar
-        from skinrender.physio.pulse import HR_MAX_BPM, HR_MIN_BPM
-
-        if not HR_MIN_BPM <= opts.heart_rate_bpm <= HR_MAX_BPM:
-            raise SkinrenderError(f"--bpm must be within {HR_MIN_BPM}-{HR_MAX_BPM}, got {opts.heart_rate_bpm}")
-        pulse_values = np.zeros_like(t_s)
-        mask = np.zeros((src.height, src.width), np.float32)
-        mask_info, weights, color_info, gamma, pulse_dict = {"method": "none"}, np.zeros(3), {"spec": "none"}, 0.0, None
-        green_pct = 0.0
-    else:
-        if precomputed is not None:
-            pulse, mask, mask_info, weights, color_info = precomputed
-        else:
-            pulse, mask, mask_info, weights, color_info = build_components(src, opts, comp, t_s)
-        pulse_values = np.asarray(pulse.value, dtype=np.float64)
-        pulse_dict = pulse.to_dict()
-        pp = float(np.ptp(pulse_values)) if len(pulse_values) > 1 else 0.0
-        msum = float(mask.sum())
-        green_ref = float((mask * src.first_frame[..., 1]).sum() / msum) if msum > 0 else float(src.first_frame[..., 1].mean())
-        if color_info.get("form") == "relative-linear":  # physical mode: amplitude is physical, gamma unused
-            if opts.gamma is not None:
-                raise SkinrenderError("--color physical sets the amplitude from the skin model; "
-                                      "use --green-pp-percent to change it, not --gamma")
-            r_g = abs(float(weights[1]))
-            scale = 1.0 if opts.green_pp_percent is None else opts.green_pp_percent / 100.0 / (r_g * pp)
-            gamma = None
-            green_pct = 100.0 * r_g * scale * pp
-            color_info["scale"] = scale
-        else:
-            if opts.green_pp_percent is not None:
-                if opts.gamma is not None:
-                    raise SkinrenderError("give either --gamma or --green-pp-percent, not both")
-                gamma = gamma_for_green_percent(opts.green_pp_percent, green_ref, weights, pp)
-            else:
-                gamma = PAPER_GAMMA if opts.gamma is None else float(opts.gamma)
-            green_pct = green_percent_for_gamma(gamma, green_ref, weights, pp)
-
-    if comp is None:
-        composer = None
-    elif color_info.get("form") == "relative-linear":
-        from skinrender.post.physical import RelativeComposer
-
-        composer = RelativeComposer(mask, weights, color_info["scale"])
-    else:
-        composer = Composer(mask, weights, gamma, opts.space)
+    look = _appearance(src, opts, comp, t_s, precomputed)
+    intensity = intensity_pulse(look.pulse_values)
     writer = FrameWriter(output, fps=fps, width=src.width, height=src.height, frame_format=opts.frame_format,
                          lossy=opts.lossy, seed=opts.seed)
-    frames_iter = (src.first_frame for _ in range(len(t_s))) if src.kind == "image" else src.frames()
+    frames = (src.first_frame for _ in range(len(t_s))) if src.kind == "image" else src.frames()
     tmp_side = tmp_mask = None
     try:
         with writer:
-            bar = tqdm(total=len(t_s), desc=f"animate {opts.condition}", unit="frame", disable=not progress, leave=False)
-            n = 0
-            t_compose = t_encode = 0.0
             t_setup = time.perf_counter() - t_start
-            for frame in frames_iter:
-                if n >= len(t_s):
-                    break
-                t0 = time.perf_counter()
-                out = frame if composer is None else composer.apply(frame, -pulse_values[n])
-                t1 = time.perf_counter()
-                writer.write(out)
-                t_encode += time.perf_counter() - t1
-                t_compose += t1 - t0
-                n += 1
-                bar.update()
-            bar.close()
-            if n != len(t_s):
-                raise SkinrenderError(f"the video ended after {n} of {len(t_s)} frames; is it truncated?")
-            sidecar = {
-                "skinrender_version": __version__,
-                "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-                "input": {"file": src.path.name, "kind": src.kind, "width": src.width, "height": src.height,
-                          "fps": src.fps, "bit_depth": src.bit_depth},
-                "output": writer.description,
-                "condition": opts.condition,
-                "components": comp,
-                "heart_rate_bpm": float(opts.heart_rate_bpm) if comp is not None else None,
-                "fps": fps,
-                "n_frames": int(len(t_s)),
-                "gamma": gamma,
-                "green_pp_percent": green_pct,
-                "color_weights_rgb": [float(v) for v in np.asarray(weights).reshape(-1)[:3]],
-                "color": color_info,
-                "space": opts.space,
-                "mask": {"file": mask_path.name, **mask_info, "mean": float(mask.mean()),
-                         "coverage": float((mask > 0.5).mean())},
-                "frames": {"t_s": [float(v) for v in t_s],
-                           "blood_volume_pulse": [float(v) for v in pulse_values],
-                           "intensity_pulse": [float(-v) for v in pulse_values]},
-                "pulse": {k: v for k, v in (pulse_dict or {}).items() if k not in ("t_s", "value")},
-                "parameters": {k: v for k, v in asdict(opts).items()},
-                "conventions": CONVENTIONS,
-                "timing_s": {"setup": t_setup, "compose": t_compose, "encode_write": t_encode},
-                "versions": _versions(),
-            }
-            from skinrender.post.masks import save_mask_png16
-
+            t_compose, t_encode = _write_frames(writer, frames, look.composer, intensity,
+                                                f"animate {opts.condition}", progress)
+            sidecar = _sidecar(src, opts, comp, fps, t_s, look, intensity, writer.description, mask_path.name,
+                               {"setup": t_setup, "compose": t_compose, "encode_write": t_encode})
             if output.suffix:
-                tmp_side, tmp_mask = _tmp_name(sidecar_path), _tmp_name(mask_path)
+                tmp_side, tmp_mask = temporary_name(sidecar_path), temporary_name(mask_path)
             else:
                 tmp_side, tmp_mask = writer.tmp / sidecar_path.name, writer.tmp / mask_path.name
             tmp_side.write_text(json.dumps(sidecar, indent=2, default=json_default) + "\n")
-            save_mask_png16(tmp_mask, mask)
+            save_mask_png16(tmp_mask, look.mask)
             writer.finish()
         if output.suffix:
             os.replace(tmp_side, sidecar_path)

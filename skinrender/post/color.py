@@ -12,8 +12,8 @@ References
    for Animating Dynamic Blood Flow on Photos and Avatars", CHI 2021, eqs. (1)-(3).
 .. [Lin2014] the "systematic study of the blood pulse signal in image data" that
    [McDuff2021] cites (key ``lin2014using``) for the 0.39/0.70/0.60 channel
-   strengths; the paper's LaTeX source in ``../shared/seeds`` carries no
-   bibliography, so the full reference is not reproduced here.
+   strengths; the paper does not give the full reference, so it is not
+   reproduced here.
 
 >>> proposed_weights().round(2).tolist()
 [0.23, 0.41, 0.36]

@@ -22,9 +22,12 @@ The paper leaves the units open; skinrender fixes them as follows (also in the R
   peak-to-peak is about 3.4 standard deviations), a fraction of a percent of a
   skin pixel, as in real faces.
 
-:func:`gamma_for_green_percent` converts the physical amplitude -- the
-peak-to-peak change of the green channel in percent of its value at ``M = 1`` --
-into gamma.
+The photo amplitude has its one home here: :func:`photo_amplitude` validates
+``--gamma`` / ``--green-pp-percent`` once and resolves them, for this additive
+form and for the relative form of :mod:`skinrender.post.physical`, with the one
+conversion each way (:func:`gamma_for_green_percent`, :func:`green_percent_for_gamma`:
+the peak-to-peak change of the green channel at ``M = 1``, in percent of its
+value); :func:`intensity_pulse` applies the sign convention ``Pulse_t = -p(t)``.
 
 >>> import numpy as np
 >>> frame = np.full((1, 1, 3), 100.0, np.float32)
@@ -37,8 +40,11 @@ into gamma.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from skinrender.checks import finite_float, positive_float
 from skinrender.colorimetry import decode_srgb, encode_srgb
 from skinrender.errors import SkinrenderError
 
@@ -46,6 +52,11 @@ __all__ = [
     "PAPER_GAMMA",
     "Composer",
     "compose",
+    "intensity_pulse",
+    "check_amplitude",
+    "reference_green",
+    "PhotoAmplitude",
+    "photo_amplitude",
     "gamma_for_green_percent",
     "green_percent_for_gamma",
 ]
@@ -56,6 +67,26 @@ PAPER_GAMMA = 0.15
 
 _CODE_MAX = 255.0
 _TILE_ROWS = 32  # rows per tile: keeps the per-tile temporary in cache (see benchmarks/bench_compose.py)
+
+
+def intensity_pulse(blood_volume_pulse) -> np.ndarray:
+    """The paper's ``Pulse_t = -p(t)`` (float64) for a blood-volume pulse ``p`` (systole positive).
+
+    More blood absorbs more light, so the camera's intensity signal is the negated blood-volume pulse
+    (module doc); this is the one place the package applies that sign.
+
+    >>> intensity_pulse([1.5, -0.5]).tolist()
+    [-1.5, 0.5]
+    """
+    return -np.asarray(blood_volume_pulse, dtype=np.float64)
+
+
+def check_amplitude(name: str, value) -> float:
+    """A photo amplitude (``gamma``, or the physical scale ``s``) as a finite number >= 0 (0: no change)."""
+    v = finite_float(name, value)
+    if v < 0:
+        raise SkinrenderError(f"{name} must be >= 0 (got {value!r}); 0 leaves the frames unchanged")
+    return v
 
 
 class Composer:
@@ -82,8 +113,7 @@ class Composer:
         w = np.asarray(weights, dtype=np.float64).reshape(-1)
         if w.shape != (3,) or not np.all(np.isfinite(w)):
             raise SkinrenderError(f"colour weights must be three finite numbers, got {weights!r}")
-        if not np.isfinite(gamma) or gamma < 0:
-            raise SkinrenderError(f"gamma must be a finite number >= 0, got {gamma}")
+        gamma = check_amplitude("gamma (--gamma)", gamma)
         if space not in ("srgb", "linear"):
             raise SkinrenderError(f"space must be 'srgb' or 'linear', got {space!r}")
         self.mask = mask
@@ -126,6 +156,56 @@ def compose(frame: np.ndarray, mask: np.ndarray, weights, gamma: float, pulse_t:
     return Composer(mask, weights, gamma, space).apply(frame, pulse_t).copy()
 
 
+def reference_green(first_frame: np.ndarray, mask: np.ndarray) -> float:
+    """The green code value a ``--green-pp-percent`` refers to: the mask-weighted mean green of the
+    first frame, ``sum(M G) / sum(M)`` (the frame's mean green when the mask is empty)."""
+    msum = float(mask.sum())
+    if msum > 0:
+        return float((mask * first_frame[..., 1]).sum() / msum)
+    return float(first_frame[..., 1].mean())
+
+
+@dataclass(frozen=True)
+class PhotoAmplitude:
+    """The resolved amplitude of a photo animation (:func:`photo_amplitude`).
+
+    ``gamma``: the paper's tuning parameter of the additive form (:class:`Composer`), None in the
+    relative form; ``scale``: ``s`` of the relative form ``C_lin (1 + s r_C M p)``
+    (:class:`skinrender.post.physical.RelativeComposer`), None in the additive form;
+    ``green_pp_percent``: the peak-to-peak change of green at ``M = 1`` it gives, in percent.
+    """
+
+    gamma: float | None
+    scale: float | None
+    green_pp_percent: float
+
+
+def photo_amplitude(weights, pulse_pp: float, green_value: float, *, gamma=None, green_pp_percent=None,
+                    relative: bool = False) -> PhotoAmplitude:
+    """Validate ``--gamma`` / ``--green-pp-percent`` (at most one) and resolve them into an amplitude.
+
+    Additive form (``weights`` = ``w``): ``gamma`` as given, else from ``green_pp_percent`` by
+    :func:`gamma_for_green_percent` with the reference ``green_value`` (:func:`reference_green`), else
+    :data:`PAPER_GAMMA`.  Relative form (``relative=True``, ``weights`` = the relative changes ``r``,
+    already fractions of the channel value): ``gamma`` is refused, ``s = 1`` unless ``green_pp_percent``
+    gives ``s = (P / 100) / (|r_G| pp)`` -- the same conversion with a green value of 1.  ``pulse_pp``
+    is the peak-to-peak of the unit-std pulse ``p``.
+    """
+    if relative:
+        if gamma is not None:
+            raise SkinrenderError("--color physical sets the amplitude from the skin model; "
+                                  "use --green-pp-percent to change it, not --gamma")
+        scale = 1.0 if green_pp_percent is None else gamma_for_green_percent(green_pp_percent, 1.0, weights, pulse_pp)
+        return PhotoAmplitude(None, scale, green_percent_for_gamma(scale, 1.0, weights, pulse_pp))
+    if green_pp_percent is not None:
+        if gamma is not None:
+            raise SkinrenderError("give either --gamma or --green-pp-percent, not both")
+        g = gamma_for_green_percent(green_pp_percent, green_value, weights, pulse_pp)
+    else:
+        g = PAPER_GAMMA if gamma is None else check_amplitude("gamma (--gamma)", gamma)
+    return PhotoAmplitude(g, None, green_percent_for_gamma(g, green_value, weights, pulse_pp))
+
+
 def gamma_for_green_percent(percent_pp: float, green_value: float, weights, pulse_pp: float) -> float:
     """Gamma that makes the green channel swing ``percent_pp`` % peak-to-peak at ``M = 1``.
 
@@ -140,15 +220,15 @@ def gamma_for_green_percent(percent_pp: float, green_value: float, weights, puls
     """
     w = np.asarray(weights, dtype=float)
     wc = w[1] if w[1] != 0 else w[np.argmax(np.abs(w))]
-    if percent_pp <= 0 or not np.isfinite(percent_pp):
-        raise SkinrenderError(f"the green amplitude must be a positive percentage, got {percent_pp}")
+    percent_pp = positive_float("the green amplitude (--green-pp-percent, in percent)", percent_pp)
     if wc == 0 or pulse_pp <= 0 or green_value <= 0:
         raise SkinrenderError("cannot set a green amplitude: the weights, pulse or green level are zero")
     return float(percent_pp / 100.0 * green_value / (abs(wc) * pulse_pp))
 
 
 def green_percent_for_gamma(gamma: float, green_value: float, weights, pulse_pp: float) -> float:
-    """Inverse of :func:`gamma_for_green_percent` (for the sidecar)."""
+    """Inverse of :func:`gamma_for_green_percent` (for the sidecar): ``100 gamma |w_G| pp / green_value``
+    (NaN when ``green_value <= 0``)."""
     w = np.asarray(weights, dtype=float)
     wc = w[1] if w[1] != 0 else w[np.argmax(np.abs(w))]
     if green_value <= 0:

@@ -33,7 +33,7 @@ anchors of its ``SsdAnchorsCalculator`` options (short range: ``num_layers: 4``,
 ``interpolated_scale_aspect_ratio: 0.0``, 1 anchor per cell).
 
 Images everywhere in :mod:`skinrender.post` are float32 ``H x W x 3`` arrays of
-sRGB-encoded values in [0, 1] (see :func:`check_rgb_image`).
+sRGB-encoded values in [0, 1] (see :func:`skinrender.io.images.check_rgb_image`).
 """
 
 from __future__ import annotations
@@ -46,11 +46,11 @@ from pathlib import Path
 import numpy as np
 
 from skinrender.errors import NoFaceError, SkinrenderError
+from skinrender.io.images import check_rgb_image
 
 __all__ = [
     "KEYPOINT_NAMES",
     "Face",
-    "check_rgb_image",
     "detect_faces",
     "detect_face",
     "rppg_weight_path",
@@ -119,42 +119,6 @@ class Face:
         }
 
 
-def check_rgb_image(image, what: str = "image") -> np.ndarray:
-    """Validate an RGB image and return it as a C-contiguous float32 array.
-
-    Accepts a floating-point ``H x W x 3`` array of sRGB-encoded values in [0, 1].
-    Greyscale (2-D or 1 channel), RGBA (4 channels), integer dtypes, non-finite
-    or out-of-range values raise :class:`SkinrenderError` saying how to convert.
-    """
-    a = np.asarray(image)
-    if a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 1):
-        raise SkinrenderError(
-            f"{what} is greyscale (shape {a.shape}); convert it to RGB (H x W x 3), e.g. np.repeat(img[..., None], 3, axis=2)"
-        )
-    if a.ndim == 3 and a.shape[2] == 4:
-        raise SkinrenderError(
-            f"{what} has 4 channels (RGBA, shape {a.shape}); convert it to RGB, e.g. drop or composite the alpha channel"
-        )
-    if a.ndim != 3 or a.shape[2] != 3:
-        raise SkinrenderError(f"{what} must be an RGB array of shape H x W x 3, got shape {a.shape}")
-    if a.shape[0] < 2 or a.shape[1] < 2:
-        raise SkinrenderError(f"{what} is too small ({a.shape[1]}x{a.shape[0]} pixels)")
-    if not np.issubdtype(a.dtype, np.floating):
-        raise SkinrenderError(
-            f"{what} has dtype {a.dtype}; pass float values in [0, 1] (e.g. divide 8-bit images by 255, 16-bit by 65535)"
-        )
-    a = np.ascontiguousarray(a, dtype=np.float32)
-    if not np.isfinite(a).all():
-        raise SkinrenderError(f"{what} contains NaN or infinite values; fix or clip the input first")
-    lo, hi = float(a.min()), float(a.max())
-    if lo < -1e-6 or hi > 1 + 1e-6:
-        raise SkinrenderError(
-            f"{what} values must be sRGB-encoded in [0, 1], found [{lo:.4g}, {hi:.4g}]; "
-            "scale 8-bit data by 1/255 and tone-map or clip linear HDR data first"
-        )
-    return np.clip(a, 0.0, 1.0)
-
-
 def rppg_weight_path(name: str) -> Path:
     """Path of a weight file that open-rppg ships in ``rppg/weights/``.
 
@@ -196,6 +160,9 @@ def _anchors(input_size: int, strides: tuple[int, ...], per_layer: int) -> np.nd
 
 @functools.lru_cache(maxsize=2)
 def _session(model: str):
+    from skinrender.offline import keep_offline
+
+    keep_offline()
     import onnxruntime as ort
 
     fname, size, strides, per_layer = _MODELS[model]

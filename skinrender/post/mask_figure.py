@@ -17,7 +17,8 @@ import numpy as np
 
 from skinrender.io.atomic import atomic_path, check_output_path
 from skinrender.errors import SkinrenderError
-from skinrender.post.face import Face, check_rgb_image, detect_face
+from skinrender.io.images import check_rgb_image
+from skinrender.post.face import Face, detect_face
 
 __all__ = ["mask_heatmap_figure", "layer_comparison_figure", "region_masks", "region_means"]
 
@@ -142,6 +143,42 @@ def mask_heatmap_figure(
     return _save(fig, p)
 
 
+def _comparison_row(axs, img: np.ndarray, f: Face, st: dict, bare_attention: np.ndarray, grid, ctx: int,
+                    window, label: str) -> None:
+    """One row of :func:`layer_comparison_figure`: the stages ``st`` of :func:`learned_mask_stages` for one
+    (weights, layer), ``bare_attention`` its grid for the bare 36 x 36 crop, ``grid`` the layer's
+    ``(centre0, spacing)`` (:data:`~skinrender.post.masks.LAYERS`), ``ctx`` the context in network pixels."""
+    sy, sx = window
+    raw = st["upsampled"]
+    rm = region_means(raw, f)
+    contrast = ((rm["forehead"] + rm["cheeks"]) / 2) / max(1e-9, (rm["eyes"] + rm["brows"] + rm["mouth"]) / 3)
+    fm = region_means(st["mask"], f)
+    axs[0].imshow(st["network_input"], interpolation="nearest")
+    axs[0].add_patch(_rect(ctx - 0.5, ctx - 0.5, 36, 36))
+    axs[0].set_ylabel(label, fontsize=11)
+    a0 = bare_attention
+    axs[1].imshow(a0, cmap=_CMAP, interpolation="nearest")
+    axs[1].set_xlabel(f"{a0.shape[0]}x{a0.shape[1]}, range {a0.min():.2f}-{a0.max():.2f}", fontsize=8)
+    att = st["attention"]
+    c0, step = grid
+    axs[2].imshow(att, cmap=_CMAP, interpolation="nearest")
+    lo, hi = (ctx - c0) / step, (ctx + 36 - c0) / step
+    axs[2].add_patch(_rect(lo, lo, hi - lo, hi - lo))
+    axs[2].set_xlabel(f"{att.shape[0]}x{att.shape[1]}, range {att.min():.2f}-{att.max():.2f}", fontsize=8)
+    scale = np.percentile(raw[raw > 0], 99) if (raw > 0).any() else 1.0
+    axs[3].imshow(np.clip(raw[sy, sx] / scale, 0, 1), cmap=_CMAP, vmin=0, vmax=1)
+    axs[3].set_xlabel(f"(fh+ch)/(eye+brow+mouth) = {contrast:.2f}", fontsize=8)
+    axs[4].imshow(np.clip(st["features"][sy, sx] / scale, 0, 1), cmap=_CMAP, vmin=0, vmax=1)
+    axs[5].imshow(np.clip(st["gated"][sy, sx] / scale, 0, 1), cmap=_CMAP, vmin=0, vmax=1)
+    _overlay(axs[6], img, st["mask"], window)
+    axs[6].set_axis_on()
+    axs[6].set_xlabel(
+        f"fh {fm['forehead']:.2f} ch {fm['cheeks']:.2f} nose {fm['nose']:.2f}\n"
+        f"eye {fm['eyes']:.2f} brow {fm['brows']:.2f} mouth {fm['mouth']:.2f}",
+        fontsize=8,
+    )
+
+
 def layer_comparison_figure(
     image,
     path: str | os.PathLike,
@@ -180,46 +217,17 @@ def layer_comparison_figure(
     default = (LEARNED_DEFAULTS["model"], LEARNED_DEFAULTS["layer"])
     ctx = LEARNED_DEFAULTS["context_px"]
     for r, (mdl, layer) in enumerate(rows):
-        st, info = learned_mask_stages(img, layer=layer, model=mdl, face=f)
+        st, _ = learned_mask_stages(img, layer=layer, model=mdl, face=f)
         bare, _ = learned_mask_stages(img, layer=layer, model=mdl, face=f, context_px=0, border_cells=0)
         if window is None:
             window = _face_window(st["upsampled"], margin=0.15)
-        sy, sx = window
-        raw = st["upsampled"]
-        rm = region_means(raw, f)
-        contrast = ((rm["forehead"] + rm["cheeks"]) / 2) / max(1e-9, (rm["eyes"] + rm["brows"] + rm["mouth"]) / 3)
-        fm = region_means(st["mask"], f)
-        n = st["network_input"].shape[0]
-        axs[r, 0].imshow(st["network_input"], interpolation="nearest")
-        axs[r, 0].add_patch(_rect(ctx - 0.5, ctx - 0.5, 36, 36))
-        axs[r, 0].set_ylabel(f"{mdl} {layer}" + ("\n[default]" if (mdl, layer) == default else ""), fontsize=11)
-        a0 = bare["attention"]
-        axs[r, 1].imshow(a0, cmap=_CMAP, interpolation="nearest")
-        axs[r, 1].set_xlabel(f"{a0.shape[0]}x{a0.shape[1]}, range {a0.min():.2f}-{a0.max():.2f}", fontsize=8)
-        att = st["attention"]
-        c0, step = LAYERS[layer]
-        axs[r, 2].imshow(att, cmap=_CMAP, interpolation="nearest")
-        lo, hi = (ctx - c0) / step, (ctx + 36 - c0) / step
-        axs[r, 2].add_patch(_rect(lo, lo, hi - lo, hi - lo))
-        axs[r, 2].set_xlabel(f"{att.shape[0]}x{att.shape[1]}, range {att.min():.2f}-{att.max():.2f}", fontsize=8)
-        scale = np.percentile(raw[raw > 0], 99) if (raw > 0).any() else 1.0
-        axs[r, 3].imshow(np.clip(raw[sy, sx] / scale, 0, 1), cmap=_CMAP, vmin=0, vmax=1)
-        axs[r, 3].set_xlabel(f"(fh+ch)/(eye+brow+mouth) = {contrast:.2f}", fontsize=8)
-        axs[r, 4].imshow(np.clip(st["features"][sy, sx] / scale, 0, 1), cmap=_CMAP, vmin=0, vmax=1)
-        axs[r, 5].imshow(np.clip(st["gated"][sy, sx] / scale, 0, 1), cmap=_CMAP, vmin=0, vmax=1)
-        _overlay(axs[r, 6], img, st["mask"], window)
-        axs[r, 6].set_axis_on()
-        axs[r, 6].set_xlabel(
-            f"fh {fm['forehead']:.2f} ch {fm['cheeks']:.2f} nose {fm['nose']:.2f}\n"
-            f"eye {fm['eyes']:.2f} brow {fm['brows']:.2f} mouth {fm['mouth']:.2f}",
-            fontsize=8,
-        )
+        label = f"{mdl} {layer}" + ("\n[default]" if (mdl, layer) == default else "")
+        _comparison_row(axs[r], img, f, st, bare["attention"], LAYERS[layer], ctx, window, label)
         for c in range(len(cols)):
             if r == 0:
                 axs[r, c].set_title(cols[c], fontsize=9)
             axs[r, c].set_xticks([])
             axs[r, c].set_yticks([])
-        del n
     fig.suptitle(
         "TS-CAN appearance attention on one photo: layers and post-processing "
         f"(default: {default[0]} {default[1]}; context {ctx} px; "

@@ -1,8 +1,8 @@
 """Perfusion masks M(x, y): the spatial component of the Warm Bodies technique.
 
 D. McDuff and E. Nowara, "Warm Bodies: A Post-Processing Technique for Animating
-Dynamic Blood Flow on Photos and Avatars", CHI 2021 (``../shared/seeds/000_a8e22dd8d5d51287.txt``),
-section "Spatial distribution": the attention mask of a convolutional attention
+Dynamic Blood Flow on Photos and Avatars", CHI 2021, section "Spatial
+distribution": the attention mask of a convolutional attention
 network trained for rPPG is the prior on facial blood perfusion; the *baseline*
 is an adaptive rule-based skin segmentation.
 
@@ -19,7 +19,8 @@ size of the image, returned with a small JSON-friendly ``info`` dict.
 * :func:`save_mask_png16` -- 16-bit greyscale PNG, written atomically.
 
 Images are float32 ``H x W x 3`` sRGB-encoded values in [0, 1]
-(:func:`skinrender.post.face.check_rgb_image`).
+(:func:`skinrender.io.images.check_rgb_image`); mask files are read by
+:func:`skinrender.io.images.read_grey_image`.
 """
 
 from __future__ import annotations
@@ -30,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from skinrender.io.atomic import atomic_path
-from skinrender.colorimetry import luma_bt709
 from skinrender.errors import SkinrenderError
-from skinrender.post.face import Face, check_rgb_image, detect_face
+from skinrender.io.atomic import atomic_path
+from skinrender.io.images import check_rgb_image, read_grey_image
+from skinrender.post.face import Face, detect_face
 
 __all__ = [
     "LAYERS",
@@ -41,6 +42,7 @@ __all__ = [
     "learned_mask_stages",
     "skin_mask",
     "uniform_mask",
+    "box_feather",
     "mask_from_file",
     "make_mask",
     "save_mask_png16",
@@ -159,6 +161,28 @@ def feature_weight(face: Face, shape: tuple[int, int]) -> np.ndarray:
 # --------------------------------------------------------------------------- baseline
 
 
+def _channel_modes_and_stds(roi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-channel modal value ``m_c`` and standard deviation ``s_c`` of ``N x 3`` region pixels in [0, 1].
+
+    ``s_c`` is over every pixel.  The mode is the centre of the fullest of ``SKIN_HIST_BINS`` bins over
+    [0, 1], taken from a lightly smoothed histogram (Gaussian, ``SKIN_HIST_SMOOTH_BINS``) of the pixels
+    that are not clipped in any channel (``SKIN_CLIP_LOW`` < value < ``SKIN_CLIP_HIGH``; all pixels when
+    fewer than 16 are left): a single spike of clipped black (a dark collar, hair) or white pixels must
+    not win over the broad skin peak -- on a JPEG of the astronaut it did, and the mask came out empty.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    modes, stds = np.empty(3), roi.std(axis=0, dtype=np.float64)
+    edges = np.linspace(0.0, 1.0, SKIN_HIST_BINS + 1)
+    unclipped = np.all((roi > SKIN_CLIP_LOW) & (roi < SKIN_CLIP_HIGH), axis=1)
+    vals = roi[unclipped] if unclipped.sum() >= 16 else roi
+    for c in range(3):
+        hist, _ = np.histogram(vals[:, c], bins=edges)
+        k = int(np.argmax(gaussian_filter1d(hist.astype(np.float64), SKIN_HIST_SMOOTH_BINS, mode="constant")))
+        modes[c] = 0.5 * (edges[k] + edges[k + 1])
+    return modes, stds
+
+
 def skin_mask(
     image,
     *,
@@ -194,20 +218,7 @@ def skin_mask(
     bx0, by0, bx1, by1 = max(0, bx0), max(0, by0), min(w, bx1), min(h, by1)
     if bx1 - bx0 < 2 or by1 - by0 < 2:
         raise SkinrenderError("the detected face box lies outside the image; pass a mask file with --mask FILE")
-    roi = img[by0:by1, bx0:bx1].reshape(-1, 3)
-    modes, stds = np.empty(3), roi.std(axis=0, dtype=np.float64)
-    edges = np.linspace(0.0, 1.0, SKIN_HIST_BINS + 1)
-    # The mode is taken from a lightly smoothed histogram (Gaussian, SKIN_HIST_SMOOTH_BINS) of the pixels that
-    # are not clipped in any channel: a single spike of clipped black (a dark collar, hair) or white pixels
-    # must not win over the broad skin peak -- on a JPEG of the astronaut it did, and the mask came out empty.
-    unclipped = np.all((roi > SKIN_CLIP_LOW) & (roi < SKIN_CLIP_HIGH), axis=1)
-    vals = roi[unclipped] if unclipped.sum() >= 16 else roi
-    from scipy.ndimage import gaussian_filter1d
-
-    for c in range(3):
-        hist, _ = np.histogram(vals[:, c], bins=edges)
-        k = int(np.argmax(gaussian_filter1d(hist.astype(np.float64), SKIN_HIST_SMOOTH_BINS, mode="constant")))
-        modes[c] = 0.5 * (edges[k] + edges[k + 1])
+    modes, stds = _channel_modes_and_stds(img[by0:by1, bx0:bx1].reshape(-1, 3))
     lo = (modes - half_width_std * stds).astype(np.float32)
     hi = (modes + half_width_std * stds).astype(np.float32)
     inside = np.all((img >= lo) & (img <= hi), axis=2)
@@ -279,6 +290,9 @@ def _tscan(model: str):
     # rppg.models sets KERAS_BACKEND=jax before importing keras (keras must not be
     # imported first with another backend) and sets the mixed_float16 policy the
     # weights were saved with.
+    from skinrender.offline import keep_offline
+
+    keep_offline()
     try:
         from rppg.models import TSCAN, TSCANToEnd
     except ImportError as e:  # pragma: no cover - environment problem
@@ -366,9 +380,9 @@ def _trim_border(att: np.ndarray, cells: int) -> np.ndarray:
     """Replace the outer ``cells`` rings of an attention grid by the nearest inner value.
 
     Those cells' receptive fields reach into the zero padding of the 'same'
-    convolutions; on a single photo they carry the border artefacts noted in
-    DESIGN-NOTES ("Learned perfusion mask").  Not needed when the network sees
-    context around the crop (``context_px``).
+    convolutions; on a single photo they carry border artefacts (column "raw
+    attention, crop only" of :func:`skinrender.post.mask_figure.layer_comparison_figure`).
+    Not needed when the network sees context around the crop (``context_px``).
     """
     if cells <= 0:
         return att
@@ -396,9 +410,14 @@ def _soft_skin_gate(image: np.ndarray, face: Face, sigma_face: float, half_width
     return np.clip(ndimage.gaussian_filter(skin, sigma), 0.0, 1.0).astype(np.float32)
 
 
-def _box_feather(box, shape, fraction: float) -> np.ndarray:
-    """Separable window over the crop box: smoothstep from 0 at the box edge to 1
-    at ``fraction`` of the box size inside (no hard rectangle edges in the mask)."""
+def box_feather(box, shape, fraction: float) -> np.ndarray:
+    """Separable window over the crop box, float32 of size ``shape[:2]``, zero outside the box.
+
+    ``W(x, y) = s(min(x', w - x') / (fraction w)) s(min(y', h - y') / (fraction h))`` with ``x'``, ``y'``
+    the pixel-centre offsets inside the box ``(x0, y0, x1, y1)`` of size ``w x h`` and ``s`` the
+    smoothstep ``3 t^2 - 2 t^3`` on [0, 1]: 0 at the box edge, 1 from ``fraction`` of the box size
+    inside (no hard rectangle edges in the mask); ``fraction <= 0`` gives the plain box.
+    """
     x0, y0, x1, y1 = box
     out = np.zeros(shape[:2], np.float32)
     if fraction <= 0:
@@ -411,6 +430,44 @@ def _box_feather(box, shape, fraction: float) -> np.ndarray:
 
     out[y0:y1, x0:x1] = np.outer(ramp(y1 - y0), ramp(x1 - x0))
     return out
+
+
+def _attention_stages(img: np.ndarray, box, layer: str, model: str, context_px: int,
+                      border_cells: int) -> tuple[dict[str, np.ndarray], tuple[int, int, int, int]]:
+    """The network part of :func:`learned_mask_stages`: ``crop36``, ``network_input``, ``attn1``, ``attn2``,
+    ``attention`` (= ``layer``) and ``trimmed`` (after ``border_cells``), and the input's box in the image."""
+    import cv2
+
+    x0, y0, x1, y1 = box
+    crop36 = cv2.resize(img[y0:y1, x0:x1], (TSCAN_INPUT_PX, TSCAN_INPUT_PX), interpolation=cv2.INTER_AREA)
+    net_in, ext_box = _network_input(img, box, context_px)
+    att = tscan_attention(net_in, model=model)
+    n_cells = att[layer].shape[0]
+    if not 0 <= border_cells <= n_cells // 4:
+        raise SkinrenderError(f"border_cells must be in [0, {n_cells // 4}] for {layer}, got {border_cells}")
+    stages = {"crop36": np.clip(crop36, 0, 1), "network_input": net_in, **att, "attention": att[layer],
+              "trimmed": _trim_border(att[layer], border_cells)}
+    return stages, ext_box
+
+
+def _feathered_in_box(trimmed: np.ndarray, layer: str, n_input: int, ext_box, box, shape,
+                      feather_fraction: float) -> np.ndarray:
+    """The attention grid resampled into the crop box (:func:`_attention_to_box`) times the
+    :func:`box_feather` window of ``feather_fraction``."""
+    return _attention_to_box(trimmed, layer, n_input, ext_box, box, shape) * box_feather(box, shape, feather_fraction)
+
+
+def _normalised_mask(m: np.ndarray, gate: np.ndarray, percentile: float) -> tuple[np.ndarray, float]:
+    """``clip(m / P(m where gate > 0.5 and m > 0), 0, 1)`` with ``P`` the ``percentile``-th percentile, and ``P``."""
+    support = (gate > 0.5) & (m > 0)
+    if not support.any():
+        raise SkinrenderError(
+            "the learned mask is empty on this face (no skin found); use --mask skin, --mask uniform or --mask FILE"
+        )
+    scale = float(np.percentile(m[support], percentile))
+    if not scale > 0:
+        raise SkinrenderError("the learned mask is zero on the face; use --mask skin, --mask uniform or --mask FILE")
+    return np.clip(m / scale, 0.0, 1.0).astype(np.float32), scale
 
 
 def learned_mask_stages(
@@ -434,11 +491,10 @@ def learned_mask_stages(
     36 x 36), ``network_input`` (the crop with ``context_px`` of surroundings),
     ``attn1``/``attn2``/``attention`` (raw grids; ``attention`` = ``layer``),
     ``trimmed`` (after ``border_cells``), ``upsampled`` (resampled into the crop
-    box, zero outside), ``features`` (x :func:`feature_weight`), ``gate`` (the soft
-    skin gate), ``gated`` (x gate) and ``mask`` (the result).
+    box, zero outside, x the :func:`box_feather` window of fraction ``box_feather``),
+    ``features`` (x :func:`feature_weight`), ``gate`` (the soft skin gate),
+    ``gated`` (x gate) and ``mask`` (the result).
     """
-    import cv2
-
     img = check_rgb_image(image)
     if layer not in LAYERS:
         raise SkinrenderError(f"unknown attention layer '{layer}'; choose one of {', '.join(LAYERS)}")
@@ -450,36 +506,17 @@ def learned_mask_stages(
         raise SkinrenderError(f"context_px must be in [0, 36], got {context_px}")
     f = _face_for(img, face)
     box = tscan_crop_box(f, img.shape)
-    x0, y0, x1, y1 = box
-    crop36 = cv2.resize(img[y0:y1, x0:x1], (TSCAN_INPUT_PX, TSCAN_INPUT_PX), interpolation=cv2.INTER_AREA)
-    net_in, ext_box = _network_input(img, box, int(context_px))
-    att = tscan_attention(net_in, model=model)
-    stages = {"crop36": np.clip(crop36, 0, 1), "network_input": net_in, **att, "attention": att[layer]}
-    n_cells = att[layer].shape[0]
-    if not 0 <= int(border_cells) <= n_cells // 4:
-        raise SkinrenderError(f"border_cells must be in [0, {n_cells // 4}] for {layer}, got {border_cells}")
-    trimmed = _trim_border(att[layer], int(border_cells))
-    stages["trimmed"] = trimmed
-    m = _attention_to_box(trimmed, layer, net_in.shape[0], ext_box, box, img.shape)
-    m = m * _box_feather(box, img.shape, box_feather)
-    stages["upsampled"] = m
+    stages, ext_box = _attention_stages(img, box, layer, model, int(context_px), int(border_cells))
+    n_input = stages["network_input"].shape[0]
+    m = stages["upsampled"] = _feathered_in_box(stages["trimmed"], layer, n_input, ext_box, box, img.shape, box_feather)
     if feature_holes:
         m = m * feature_weight(f, img.shape)
     stages["features"] = m
     gate = _soft_skin_gate(img, f, skin_gate_sigma_face, skin_gate_half_width_std) if skin_gate else np.ones_like(m)
     stages["gate"] = gate
-    m = m * gate
-    stages["gated"] = m
-    support = (gate > 0.5) & (m > 0)
-    if not support.any():
-        raise SkinrenderError(
-            "the learned mask is empty on this face (no skin found); use --mask skin, --mask uniform or --mask FILE"
-        )
-    scale = float(np.percentile(m[support], normalise_percentile))
-    if not scale > 0:
-        raise SkinrenderError("the learned mask is zero on the face; use --mask skin, --mask uniform or --mask FILE")
-    mask = np.clip(m / scale, 0.0, 1.0).astype(np.float32)
-    stages["mask"] = mask
+    m = stages["gated"] = m * gate
+    stages["mask"], scale = _normalised_mask(m, gate, normalise_percentile)
+    attention = stages["attention"]
     info = {
         "method": "learned",
         "source": "TS-CAN appearance-branch attention (open-rppg pretrained weights); McDuff & Nowara 2021",
@@ -488,7 +525,7 @@ def learned_mask_stages(
         "face": f.to_dict(),
         "crop_box_xyxy": list(box),
         "network_input_box_xyxy": [int(v) for v in ext_box],
-        "network_input_px": int(net_in.shape[0]),
+        "network_input_px": int(n_input),
         "context_px": int(context_px),
         "border_cells": int(border_cells),
         "upsampling": "cubic spline (scipy.ndimage.map_coordinates order=3) into the crop box, zero outside",
@@ -499,7 +536,7 @@ def learned_mask_stages(
         "skin_gate_sigma_face": float(skin_gate_sigma_face),
         "normalise_percentile": float(normalise_percentile),
         "normalise_scale": scale,
-        "attention_range": [float(att[layer].min()), float(att[layer].max())],
+        "attention_range": [float(attention.min()), float(attention.max())],
     }
     return stages, info
 
@@ -542,72 +579,11 @@ def learned_mask(
 # --------------------------------------------------------------------------- files
 
 
-_CV2_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg")
-
-
-def _read_mask_array(p: Path) -> np.ndarray:
-    suffix = p.suffix.lower()
-    if suffix == ".npy":
-        try:
-            a = np.load(p, allow_pickle=False)
-        except Exception as e:
-            raise SkinrenderError(f"cannot read mask file '{p}' as a numpy .npy array ({e})") from e
-    elif suffix == ".exr":
-        import OpenEXR
-
-        try:
-            with OpenEXR.File(str(p)) as f:
-                ch = f.channels()
-                if "RGB" in ch:
-                    a = np.asarray(ch["RGB"].pixels, np.float32)
-                elif "RGBA" in ch:
-                    a = np.asarray(ch["RGBA"].pixels, np.float32)[..., :3]
-                elif "Y" in ch:
-                    a = np.asarray(ch["Y"].pixels, np.float32)
-                else:
-                    a = np.asarray(next(iter(ch.values())).pixels, np.float32)
-        except SkinrenderError:
-            raise
-        except Exception as e:
-            raise SkinrenderError(f"cannot read mask file '{p}' as OpenEXR ({e})") from e
-    elif suffix in _CV2_SUFFIXES:
-        import cv2
-
-        a = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if a is None:
-            raise SkinrenderError(f"cannot read mask image '{p}'; save it as an 8- or 16-bit greyscale PNG")
-        if a.ndim == 3:
-            a = a[..., 2::-1] if a.shape[2] >= 3 else a[..., 0]  # BGR(A) -> RGB, alpha dropped
-    else:
-        raise SkinrenderError(f"unsupported mask file type '{p.suffix}' for '{p}'; use a greyscale PNG, EXR or .npy")
-    a = np.asarray(a)
-    if a.dtype == np.uint8:
-        a = a.astype(np.float32) / 255.0
-    elif a.dtype == np.uint16:
-        a = a.astype(np.float32) / 65535.0
-    elif a.dtype == bool:
-        a = a.astype(np.float32)
-    elif np.issubdtype(a.dtype, np.floating):
-        a = a.astype(np.float32)
-    else:
-        raise SkinrenderError(f"mask file '{p}' has unsupported data type {a.dtype}; use 8/16-bit or float data")
-    if a.ndim == 3 and a.shape[2] == 1:
-        a = a[..., 0]
-    if a.ndim == 3 and a.shape[2] in (3, 4):
-        a = luma_bt709(a[..., :3])
-    if a.ndim != 2:
-        raise SkinrenderError(f"mask file '{p}' must hold a 2-D greyscale image, got shape {a.shape}")
-    if not np.isfinite(a).all():
-        raise SkinrenderError(f"mask file '{p}' contains NaN or infinite values")
-    if a.min() < -1e-6 or a.max() > 1 + 1e-6:
-        raise SkinrenderError(f"mask file '{p}' values must lie in [0, 1], found [{a.min():.4g}, {a.max():.4g}]")
-    return np.clip(a, 0.0, 1.0)
-
-
 def mask_from_file(path: str | os.PathLike, shape) -> tuple[np.ndarray, dict]:
     """A user's mask image, as float32 in [0, 1] of size ``shape[:2]``.
 
-    Formats: PNG/TIFF/JPEG (8-bit / 255, 16-bit / 65535), OpenEXR (float), .npy
+    Read by :func:`skinrender.io.images.read_grey_image`: PNG/TIFF/JPEG (8-bit / 255,
+    16-bit / 65535), OpenEXR (float), .npy
     (float in [0, 1], bool, uint8 or uint16).  A colour file is reduced to its
     BT.709 luma ``0.2126 R + 0.7152 G + 0.0722 B`` of the stored values (equal
     channels give that channel exactly); alpha is ignored.  A file of another
@@ -618,7 +594,13 @@ def mask_from_file(path: str | os.PathLike, shape) -> tuple[np.ndarray, dict]:
     if not p.is_file():
         raise SkinrenderError(f"mask file '{p}' not found; give an existing image, or use --mask learned|skin|uniform")
     h, w = int(shape[0]), int(shape[1])
-    a = _read_mask_array(p)
+    a = read_grey_image(p, "mask file")
+    if not np.isfinite(a).all():
+        raise SkinrenderError(f"mask file '{p}' contains NaN or infinite values; save finite values in [0, 1]")
+    if a.min() < -1e-6 or a.max() > 1 + 1e-6:
+        raise SkinrenderError(f"mask file '{p}' values must lie in [0, 1], found [{a.min():.4g}, {a.max():.4g}]; "
+                              "rescale the mask")
+    a = np.clip(a, 0.0, 1.0)
     hm, wm = a.shape
     resized = False
     if (hm, wm) != (h, w):

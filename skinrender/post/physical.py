@@ -12,7 +12,10 @@ each channel **relatively**, by an amount that depends on the skin, the light an
 with ``r_C`` the model's relative change of channel ``C`` (negative: darker) when dermal blood rises by the BSDF's
 ``DEFAULT_AMPLITUDE`` (1 %) per unit pulse standard deviation, ``p(t)`` the blood-volume pulse (unit std, systole positive), ``M``
 the mask and ``s`` a scale (1 by default; ``--green-pp-percent`` sets it so the green channel swings that many
-percent peak-to-peak at ``M = 1``).  The photo's sRGB values are decoded (IEC 61966-2-1), changed and re-encoded.
+percent peak-to-peak at ``M = 1``; :func:`skinrender.post.compose.photo_amplitude`).  In the paper's intensity pulse
+``Pulse_t = -p(t)`` (:func:`skinrender.post.compose.intensity_pulse`), which both composers take, this reads
+``C_lin' = C_lin (1 + g_C Pulse_t)`` with ``g_C = -s r_C M``.  The photo's sRGB values are decoded (IEC 61966-2-1),
+changed and re-encoded.
 
 With ``--skin-type auto`` the melanin is estimated from the photo's mask-weighted mean skin colour through the same
 model (:func:`skinrender.optics.skin_colour.estimate_melanin`).  The signature ``r / |r|`` for light skin in daylight agrees
@@ -25,8 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from skinrender.errors import SkinrenderError
 from skinrender.colorimetry import decode_srgb, encode_srgb
+from skinrender.errors import SkinrenderError
+from skinrender.post.compose import check_amplitude
 
 __all__ = ["physical_gain", "RelativeComposer"]
 
@@ -70,20 +74,24 @@ def physical_gain(first_frame_code: np.ndarray, mask: np.ndarray, opts) -> tuple
 
 
 class RelativeComposer:
-    """Per-pixel relative change in linear light (see module doc); same interface as ``Composer``."""
+    """Per-pixel relative change in linear light (see module doc); same interface as ``Composer``.
+
+    ``relative_change`` is ``r`` (per unit blood-volume pulse ``p``), ``scale`` is ``s``; the gain image
+    ``gain = -s r M`` is the relative change per unit intensity pulse ``Pulse_t = -p``.
+    """
 
     def __init__(self, mask: np.ndarray, relative_change, scale: float = 1.0):
         mask = np.asarray(mask, dtype=np.float32)
         r = np.asarray(relative_change, dtype=np.float32).reshape(3)
-        if not np.isfinite(scale) or scale < 0:
-            raise SkinrenderError(f"the physical amplitude scale must be >= 0, got {scale}")
+        scale = check_amplitude("the physical amplitude scale", scale)
         self.mask = mask
-        self.scale = float(scale)
-        self.gain = (np.float32(scale) * r)[None, None, :] * mask[:, :, None]
+        self.scale = scale
+        self.gain = (np.float32(scale) * -r)[None, None, :] * mask[:, :, None]
         self._lin_cache: tuple[int, np.ndarray] | None = None
 
-    def apply(self, frame: np.ndarray, pulse_t: float, out: np.ndarray | None = None) -> np.ndarray:
-        """``pulse_t`` is the paper's intensity pulse ``-p(t)``; the change uses ``p = -pulse_t``."""
+    def apply(self, frame: np.ndarray, pulse_t: float) -> np.ndarray:
+        """``C_lin (1 + pulse_t gain)``, re-encoded; ``pulse_t`` is the paper's intensity pulse ``Pulse_t = -p(t)``
+        (frame in sRGB code values 0-255)."""
         frame = np.asarray(frame, dtype=np.float32)
         if frame.shape != self.gain.shape:
             raise SkinrenderError(f"frame shape {frame.shape} does not match the mask shape {self.gain.shape}")
@@ -91,6 +99,5 @@ class RelativeComposer:
         if self._lin_cache is None or self._lin_cache[0] != key:  # a still photo decodes once
             self._lin_cache = (key, decode_srgb(np.clip(frame, 0, 255) / _CODE_MAX))
         lin = self._lin_cache[1]
-        p = np.float32(-pulse_t)
-        res = lin * (np.float32(1.0) + p * self.gain)
+        res = lin * (np.float32(1.0) + np.float32(pulse_t) * self.gain)
         return encode_srgb(res) * _CODE_MAX
