@@ -79,6 +79,63 @@ def make_scene(mi, bsdf: dict, res: int, spp: int):
     })
 
 
+def make_scenes(mi, lut, res: int, spp: int) -> dict:
+    """The timed scenes: the skin BSDF on each kernel path, and the ``diffuse`` reference of the same albedo."""
+    from skinrender.physio.blood import effective_blood_so2
+    from skinrender.render import skin_bsdf as sb
+
+    packed = sb.pack_lut(lut)
+    wl = packed.axes[0]
+    blood, so2 = effective_blood_so2(sb.DEFAULT_BLOOD, sb.DEFAULT_SO2, 1.0, 0.0)
+    refl = packed.lookup(wl, sb.DEFAULT_MELANIN, blood, so2)
+    table = [(float(w), float(r)) for w, r in zip(wl, refl)]
+
+    rng = np.random.default_rng(0)
+
+    def bitmap(lo, hi):  # a 64x64 raw map: exercises the per-texel kernel paths
+        data = rng.uniform(lo, hi, (64, 64, 1)).astype(np.float32)
+        return {"type": "bitmap", "data": mi.TensorXf(data), "raw": True}
+
+    return {
+        "skin": make_scene(mi, {"type": "skin"}, res, spp),
+        "skin_exact": make_scene(mi, {"type": "skin", "lut_mode": "exact"}, res, spp),
+        # perfusion map, constant melanin: the 3-D melanin-slice path
+        "skin_perf_map": make_scene(mi, {"type": "skin", "perfusion": bitmap(0.5, 1.0)}, res, spp),
+        # melanin and perfusion maps: the full 4-D path
+        "skin_all_maps": make_scene(mi, {"type": "skin", "perfusion": bitmap(0.5, 1.0),
+                                         "melanin": bitmap(0.9 * sb.DEFAULT_MELANIN, 1.1 * sb.DEFAULT_MELANIN)},
+                                    res, spp),
+        "diffuse": make_scene(mi, {"type": "diffuse", "reflectance": {"type": "spectrum", "value": table}}, res, spp),
+    }
+
+
+def time_renders(mi, dr, scenes: dict, repeats: int):
+    """``(first render s, wall s lists, CPU s lists, mean pixel values)`` per scene, renders interleaved."""
+    params = {k: mi.traverse(scenes[k]) for k in scenes if k != "diffuse"}
+
+    def timed(name, seed):
+        w0, c0 = time.perf_counter(), time.process_time()
+        img = mi.render(scenes[name], seed=seed)
+        dr.eval(img)
+        dr.sync_thread()
+        return time.perf_counter() - w0, time.process_time() - c0, img
+
+    warm = {name: timed(name, 0)[0] for name in scenes}  # compile
+    wall = {name: [] for name in scenes}
+    cpu = {name: [] for name in scenes}
+    means = {}
+    for i in range(repeats):
+        for k in params:  # a new pulse value each frame: must not recompile
+            params[k]["mat.pulse"] = float(np.sin(i + 1.0))
+            params[k].update()
+        for name in scenes:
+            t_w, t_c, img = timed(name, i + 1)
+            wall[name].append(t_w)
+            cpu[name].append(t_c)
+            means[name] = float(np.mean(np.array(img)))
+    return warm, wall, cpu, means
+
+
 def main(argv=None) -> float:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--res", type=int, default=256)
@@ -96,63 +153,19 @@ def main(argv=None) -> float:
     mi = mitsuba(args.variant)
     import drjit as dr
 
-    packed = sb.pack_lut(lut)
-    wl = packed.axes[0]
-    blood, so2 = sb.effective_blood_so2(sb.DEFAULT_BLOOD, sb.DEFAULT_SO2, 1.0, 0.0)
-    refl = packed.lookup(wl, sb.DEFAULT_MELANIN, blood, so2)
-    table = [(float(w), float(r)) for w, r in zip(wl, refl)]
-
-    rng = np.random.default_rng(0)
-
-    def bitmap(lo, hi):  # a 64x64 raw map: exercises the per-texel kernel paths
-        data = rng.uniform(lo, hi, (64, 64, 1)).astype(np.float32)
-        return {"type": "bitmap", "data": mi.TensorXf(data), "raw": True}
-
-    scenes = {
-        "skin": make_scene(mi, {"type": "skin"}, args.res, args.spp),
-        "skin_exact": make_scene(mi, {"type": "skin", "lut_mode": "exact"}, args.res, args.spp),
-        # perfusion map, constant melanin: the 3-D melanin-slice path
-        "skin_perf_map": make_scene(mi, {"type": "skin", "perfusion": bitmap(0.5, 1.0)}, args.res, args.spp),
-        # melanin and perfusion maps: the full 4-D path
-        "skin_all_maps": make_scene(mi, {"type": "skin", "perfusion": bitmap(0.5, 1.0),
-                                         "melanin": bitmap(0.9 * sb.DEFAULT_MELANIN, 1.1 * sb.DEFAULT_MELANIN)},
-                                    args.res, args.spp),
-        "diffuse": make_scene(mi, {"type": "diffuse", "reflectance": {"type": "spectrum", "value": table}},
-                              args.res, args.spp),
-    }
-    skins = [k for k in scenes if k != "diffuse"]
-    params = {k: mi.traverse(scenes[k]) for k in skins}
-
-    def timed(name, seed):
-        w0, c0 = time.perf_counter(), time.process_time()
-        img = mi.render(scenes[name], seed=seed)
-        dr.eval(img)
-        dr.sync_thread()
-        return time.perf_counter() - w0, time.process_time() - c0, img
-
-    warm = {name: timed(name, 0)[0] for name in scenes}  # compile
-    wall = {name: [] for name in scenes}
-    cpu = {name: [] for name in scenes}
-    means = {}
-    for i in range(args.repeats):
-        for k in params:  # a new pulse value each frame: must not recompile
-            params[k]["mat.pulse"] = float(np.sin(i + 1.0))
-            params[k].update()
-        for name in scenes:
-            t_w, t_c, img = timed(name, i + 1)
-            wall[name].append(t_w)
-            cpu[name].append(t_c)
-            means[name] = float(np.mean(np.array(img)))
+    scenes = make_scenes(mi, lut, args.res, args.spp)
+    warm, wall, cpu, means = time_renders(mi, dr, scenes, args.repeats)
 
     def ratios(t, name):
         return [a / b for a, b in zip(t[name], t["diffuse"])]
 
+    axes = [len(np.ravel(getattr(lut, a))) for a in ("wavelength_nm", "melanin_fraction", "blood_fraction", "so2")]
     print(f"variant {mi.variant()}, {args.res}x{args.res}, {args.spp} spp, path max_depth 6, "
-          f"{dr.thread_count()} threads; {lut_desc}; LUT axes {[len(a) for a in sb._validate_lut(lut)]}")
+          f"{dr.thread_count()} threads; {lut_desc}; LUT axes {axes}")
     print("first render (compile + run): " + ", ".join(f"{k} {v:.3f} s" for k, v in warm.items()))
     print("mean pixel value: " + ", ".join(f"{k} {v:.4f}" for k, v in means.items()))
     result = None
-    for name in skins:
+    for name in (k for k in scenes if k != "diffuse"):
         rw, rc = ratios(wall, name), ratios(cpu, name)
         print(f"{name:13s}: median wall {statistics.median(wall[name]):.3f} s vs diffuse "
               f"{statistics.median(wall['diffuse']):.3f} s; per-repeat wall ratios "

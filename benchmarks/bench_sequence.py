@@ -42,6 +42,70 @@ def _frames(out: Path, idx):
     return np.stack([np.stack([read_exr(out / f"frame_{i:05d}.exr")[0][c] for c in "RGB"], -1) for i in idx])
 
 
+def render_only(mi, scene, pulse, anchors, spp: int, seed: int, exact_frames: int) -> tuple[float, float, float]:
+    """Rendering alone (no file output): ``(compile s, fast path s, every frame s extrapolated)``.
+
+    Fast: anchors + synthesis of every frame; every frame: the median of ``exact_frames`` warm primals times
+    the frame count."""
+    import drjit as dr
+
+    from skinrender.render.integrator import make_integrator, render_pulse_derivative
+    from skinrender.render.sequence import PulseDrive, find_pulse_keys, set_pulse, synthesize_frame
+
+    params = mi.traverse(scene)
+    keys = find_pulse_keys(params)
+    integ = make_integrator(int(scene.integrator().max_depth))
+    t0 = time.perf_counter()
+    render_pulse_derivative(scene, params, keys, spp=spp, seed=seed, integrator=integ)  # compile once
+    t_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    base = {x: render_pulse_derivative(scene, params, keys, spp=spp, seed=seed, pulse=x, integrator=integ)
+            for x in anchors}
+    arr = np.array(anchors)
+    for p in pulse.value:
+        x = float(arr[np.argmin(np.abs(arr - p))])
+        synthesize_frame(*base[x], p - x)
+    t_fast_render = time.perf_counter() - t0
+    drives = [PulseDrive(k) for k in keys]
+    times = []
+    for p in pulse.value[: exact_frames + 1]:
+        t1 = time.perf_counter()
+        set_pulse(mi, dr, params, drives, float(p))
+        np.array(integ.render(scene, seed=seed, spp=spp))
+        times.append(time.perf_counter() - t1)
+    return t_compile, t_fast_render, float(np.median(times[1:])) * len(pulse.value)
+
+
+def end_to_end(scene, pulse, anchors, spp: int, seed: int, exact_frames: int) -> dict:
+    """Both modes through ``render_sequence`` (EXR + sidecar writing): times, and the fast path's error
+    on the exactly rendered frames (module docstring)."""
+    from skinrender.render.sequence import render_sequence
+
+    n = len(pulse.value)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        render_sequence(scene, tmp / "fast", pulse, spp=spp, seed=seed, mode="fast", progress=False, anchors=anchors)
+        t_fast = time.perf_counter() - t0
+
+        pick = {int(np.argmax(pulse.value)), int(np.argmin(pulse.value))}
+        rest = [i for i in np.linspace(0, n - 1, exact_frames).astype(int) if i not in pick]
+        idx = sorted(pick | set(rest[: max(0, exact_frames - len(pick))]))
+        sub = types.SimpleNamespace(t_s=pulse.t_s[[idx[0]] + idx], value=pulse.value[[idx[0]] + idx],
+                                    heart_rate_bpm=pulse.heart_rate_bpm)  # first entry: warm-up frame
+        stamps = []
+        render_sequence(scene, tmp / "exact", sub, spp=spp, seed=seed, mode="exact", progress=False,
+                        on_frame=lambda i: stamps.append(time.perf_counter()))
+        per_frame = float(np.median(np.diff(stamps)))
+
+        fast = _frames(tmp / "fast", idx)
+        exact = _frames(tmp / "exact", range(1, len(idx) + 1))
+    vals = pulse.value[idx]
+    change = np.abs(exact[np.argmax(vals)] - exact[np.argmin(vals)]).mean()
+    return {"t_fast": t_fast, "per_frame": per_frame, "t_exact": per_frame * n, "n_checked": len(idx),
+            "err": np.abs(fast - exact).mean() / change, "rel_change": change / exact.mean()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=300)
@@ -58,7 +122,6 @@ def main(argv=None) -> int:
     from skinrender.render import skin_bsdf
     from skinrender.render.backend import mitsuba
     from skinrender.render.scene import CHART_SCENE, chart_overrides, load_scene, parse_resolution, scenes_dir
-    from skinrender.render.sequence import render_sequence
 
     mi = mitsuba()
     lut, lut_desc = _lut()
@@ -68,60 +131,8 @@ def main(argv=None) -> int:
                        **chart_overrides())
     pulse = make_pulse("data", np.arange(a.frames) / a.fps, a.bpm, seed=a.seed)
     anchors = tuple(float(x) for x in a.anchors.split(","))
-
-    # Rendering alone (no file output): anchors + synthesis vs one warm primal per frame.
-    import drjit as dr
-
-    from skinrender.render.integrator import make_integrator, render_pulse_derivative
-    from skinrender.render.sequence import PulseDrive, set_pulse, find_pulse_keys, synthesize_frame
-
-    params = mi.traverse(scene)
-    keys = find_pulse_keys(params)
-    integ = make_integrator(int(scene.integrator().max_depth))
-    t0 = time.perf_counter()
-    render_pulse_derivative(scene, params, keys, spp=a.spp, seed=a.seed, integrator=integ)  # compile once
-    t_compile = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    base = {x: render_pulse_derivative(scene, params, keys, spp=a.spp, seed=a.seed, pulse=x, integrator=integ)
-            for x in anchors}
-    arr = np.array(anchors)
-    for p in pulse.value:
-        x = float(arr[np.argmin(np.abs(arr - p))])
-        synthesize_frame(*base[x], p - x)
-    t_fast_render = time.perf_counter() - t0
-    drives = [PulseDrive(k) for k in keys]
-    times = []
-    for p in pulse.value[: a.exact_frames + 1]:
-        t1 = time.perf_counter()
-        set_pulse(mi, dr, params, drives, float(p))
-        np.array(integ.render(scene, seed=a.seed, spp=a.spp))
-        times.append(time.perf_counter() - t1)
-    t_exact_render = float(np.median(times[1:])) * a.frames
-
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        t0 = time.perf_counter()
-        render_sequence(scene, tmp / "fast", pulse, spp=a.spp, seed=a.seed, mode="fast", progress=False,
-                        anchors=anchors)
-        t_fast = time.perf_counter() - t0
-
-        pick = {int(np.argmax(pulse.value)), int(np.argmin(pulse.value))}
-        rest = [i for i in np.linspace(0, a.frames - 1, a.exact_frames).astype(int) if i not in pick]
-        idx = sorted(pick | set(rest[: max(0, a.exact_frames - len(pick))]))
-        sub = types.SimpleNamespace(t_s=pulse.t_s[[idx[0]] + idx], value=pulse.value[[idx[0]] + idx],
-                                    heart_rate_bpm=pulse.heart_rate_bpm)  # first entry: warm-up frame
-        stamps = []
-        render_sequence(scene, tmp / "exact", sub, spp=a.spp, seed=a.seed, mode="exact", progress=False,
-                        on_frame=lambda i: stamps.append(time.perf_counter()))
-        per_frame = float(np.median(np.diff(stamps)))
-        t_exact = per_frame * a.frames
-
-        fast = _frames(tmp / "fast", idx)
-        exact = _frames(tmp / "exact", range(1, len(idx) + 1))
-        vals = pulse.value[idx]
-        change = np.abs(exact[np.argmax(vals)] - exact[np.argmin(vals)]).mean()
-        err = np.abs(fast - exact).mean() / change
-        rel_change = change / exact.mean()
+    t_compile, t_fast_render, t_exact_render = render_only(mi, scene, pulse, anchors, a.spp, a.seed, a.exact_frames)
+    e = end_to_end(scene, pulse, anchors, a.spp, a.seed, a.exact_frames)
 
     print(f"device: {mi.variant()} | chart {w}x{h}, {a.spp} spp, {a.frames} frames, {lut_desc}")
     print(f"one-off kernel compilation/first anchor (not in the figures below): {t_compile:.2f} s")
@@ -129,11 +140,11 @@ def main(argv=None) -> int:
           f"{a.exact_frames} warm frames):")
     print(f"  fast path {t_fast_render:7.2f} s | every frame {t_exact_render:7.2f} s | "
           f"speed-up {t_exact_render / t_fast_render:.1f}x (goal >= 50x)")
-    print(f"end to end with EXR + sidecar writing (render_sequence; every frame extrapolated from {len(idx)}):")
-    print(f"  fast path {t_fast:7.2f} s ({1e3 * t_fast / a.frames:.1f} ms/frame) | every frame {t_exact:7.2f} s "
-          f"({1e3 * per_frame:.1f} ms/frame) | speed-up {t_exact / t_fast:.1f}x")
-    print(f"fast-path error / pulse-induced change: {100 * err:.2f} % (goal <= 2 %); "
-          f"pulse-induced change = {100 * rel_change:.3f} % of the mean pixel value")
+    print(f"end to end with EXR + sidecar writing (render_sequence; every frame extrapolated from {e['n_checked']}):")
+    print(f"  fast path {e['t_fast']:7.2f} s ({1e3 * e['t_fast'] / a.frames:.1f} ms/frame) | every frame "
+          f"{e['t_exact']:7.2f} s ({1e3 * e['per_frame']:.1f} ms/frame) | speed-up {e['t_exact'] / e['t_fast']:.1f}x")
+    print(f"fast-path error / pulse-induced change: {100 * e['err']:.2f} % (goal <= 2 %); "
+          f"pulse-induced change = {100 * e['rel_change']:.3f} % of the mean pixel value")
     return 0
 
 

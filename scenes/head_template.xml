@@ -26,7 +26,9 @@
                     reaches skin (the diffuse texture BSDF of the non-skin texels has no pulse)
     so2             baseline oxygen saturation of the dermal blood (uniform)
     amplitude       relative blood change per unit pulse: blood(uv, t) = blood_map(uv) *
-                    (1 + amplitude * perfusion_map(uv) * pulse(t))
+                    (1 + amplitude * perfusion_map(uv) * pulse(t)); load_scene sets it to
+                    skinrender.physio.blood.DEFAULT_AMPLITUDE unless the caller gives one (the
+                    default below is that value; a test checks the two agree)
     roughness       GGX roughness of the skin surface
     spp, res_w, res_h, max_depth                   as in skin_chart.xml
     cam_x, cam_y, cam_z, target_x, target_y, target_z, up_x, up_y, up_z, fov

@@ -15,7 +15,10 @@
     blood, so2                     dermal blood volume fraction and its oxygen saturation (baseline)
     perfusion                      perfusion texture value, 0..1 (uniform on the chart)
     amplitude                      relative blood change per unit pulse:
-                                   blood(t) = blood * (1 + amplitude * perfusion * pulse(t))
+                                   blood(t) = blood * (1 + amplitude * perfusion * pulse(t)).
+                                   load_scene sets it to skinrender.physio.blood.DEFAULT_AMPLITUDE
+                                   unless the caller gives one (render: amplitude or param flags); the
+                                   default below is that value (a test checks the two agree)
     roughness                      surface roughness of the skin's specular interface
     light_scale                    scale of the D65 radiance
   The pulse-driven parameters are "skin_1.pulse" .. "skin_6.pulse" (mi.traverse keys).
@@ -39,7 +42,7 @@
     <default name="blood" value="0.01"/>
     <default name="so2" value="0.75"/>
     <default name="perfusion" value="1.0"/>
-    <default name="amplitude" value="0.05"/>
+    <default name="amplitude" value="0.01"/>
     <default name="roughness" value="0.35"/>
     <default name="light_scale" value="8"/>
 

@@ -13,6 +13,8 @@ if "SKINRENDER_TEST_KEEP_CACHE" not in os.environ:
 
     os.environ["SKINRENDER_CACHE"] = tempfile.mkdtemp(prefix="skinrender-test-cache-")
 SHARED = REPO.parent / "shared"
+#: The real textured face scan (menpo3d's "james", BSD-3-Clause), present where the shared material is mounted.
+JAMES = SHARED / "assets" / "james_scan"
 
 
 @pytest.fixture
@@ -20,6 +22,22 @@ def shared_dir():
     if not SHARED.is_dir():
         pytest.skip("../shared is absent (a user's fresh clone has none): skipping tests on the shared assets")
     return SHARED
+
+
+@pytest.fixture(scope="session")
+def james_dir():
+    """The shared james scan folder; skips where it is absent (a user's fresh clone has none). Never write into it."""
+    if not JAMES.is_dir():
+        pytest.skip("../shared is absent (a user's fresh clone has none): skipping tests on the shared james scan")
+    return JAMES
+
+
+@pytest.fixture(scope="session")
+def fast_lut():
+    """The coarse test table, built once into the session's SKINRENDER_CACHE (above)."""
+    from skinrender.optics.lut import build_lut, default_lut_path
+
+    return build_lut(default_lut_path(fast=True), fast=True, progress=False)
 
 
 @pytest.fixture(scope="session")

@@ -10,32 +10,18 @@ import numpy as np
 import pytest
 
 from skinrender.avatar.maps import (WHITE_GAIN_RANGE, chromophore_maps, fit_chromophores, linear_srgb_to_lab,
-                                    model_colour_table, resize_texture, skin_mask, srgb_to_ycbcr)
+                                    model_colour_table, resize_texture, srgb_to_ycbcr,
+                                    texture_skin_mask)
 from skinrender.errors import SkinrenderError
 
 REPO = Path(__file__).resolve().parent.parent
-JAMES = REPO.parent / "shared" / "assets" / "james_scan"
-
-
-@pytest.fixture(scope="session")
-def fast_lut():
-    """The coarse test table, built into the session's SKINRENDER_CACHE (tests/conftest.py)."""
-    from skinrender.optics.lut import build_lut, default_lut_path
-
-    return build_lut(default_lut_path(fast=True), fast=True, progress=False)
-
-
-def _james_dir():
-    if not JAMES.is_dir():
-        pytest.skip("../shared is absent (a user's fresh clone has none): skipping tests on the shared james scan")
-    return JAMES
 
 
 @pytest.fixture(scope="module")
-def james_texture_quarter():
+def james_texture_quarter(james_dir):
     from skinrender.avatar.bundle import read_texture
 
-    return resize_texture(read_texture(_james_dir() / "james.jpg"), 0.25)   # 600 x 400
+    return resize_texture(read_texture(james_dir / "james.jpg"), 0.25)   # 600 x 400
 
 
 def test_ycbcr_of_white_and_primary():
@@ -83,21 +69,21 @@ def test_inversion_with_fitted_capture_scale_reproduces_the_colour(fast_lut):
     assert np.all((g >= WHITE_GAIN_RANGE[0] - 1e-9) & (g <= WHITE_GAIN_RANGE[1] + 1e-9))
 
 
-def test_skin_mask_rejects_non_colour_input_and_skinless_images():
+def test_texture_skin_mask_rejects_non_colour_input_and_skinless_images():
     with pytest.raises(SkinrenderError):
-        skin_mask(np.zeros((10, 10)))
+        texture_skin_mask(np.zeros((10, 10)))
     blue = np.zeros((64, 64, 3), np.uint8)
     blue[..., 2] = 200
     with pytest.raises(SkinrenderError, match="skin colour"):
-        skin_mask(blue)
+        texture_skin_mask(blue)
 
 
 def _window(a, r, c, h=3):
     return float(a[r - h:r + h + 1, c - h:c + h + 1].mean())
 
 
-def test_skin_mask_on_the_james_scan(james_texture_quarter):
-    mask, info = skin_mask(james_texture_quarter)
+def test_texture_skin_mask_on_the_james_scan(james_texture_quarter, james_dir):
+    mask, info = texture_skin_mask(james_texture_quarter)
     assert mask.shape == (400, 600) and mask.dtype == np.float32
     # regions read off the 600x400 texture (../shared/assets/james_scan/james.jpg, left view): (row, col)
     skin = {"forehead": (120, 140), "cheek": (210, 120), "neck": (330, 130), "right-view cheek": (210, 480)}
@@ -114,20 +100,20 @@ def test_skin_mask_on_the_james_scan(james_texture_quarter):
 
     from skinrender.avatar.mesh import load_mesh, rasterise_uv
 
-    covered = rasterise_uv(load_mesh(_james_dir() / "james.obj", length_unit="mm"), 600, 400)[0] >= 0
+    covered = rasterise_uv(load_mesh(james_dir / "james.obj", length_unit="mm"), 600, 400)[0] >= 0
     assert (mask * covered).sum() / mask.sum() > 0.6
     # with the coverage given, no skin outside it (beyond the 2-texel filter margin)
-    m2, _ = skin_mask(james_texture_quarter, covered)
+    m2, _ = texture_skin_mask(james_texture_quarter, covered)
     assert m2[~ndimage.binary_dilation(covered, iterations=3)].max() == 0.0
     assert _window(m2, 120, 140) > 0.9
 
 
-def test_inversion_on_the_james_scan_reproduces_the_texture(fast_lut):
+def test_inversion_on_the_james_scan_reproduces_the_texture(fast_lut, james_dir):
     """Stated error (fast LUT, texture at 1/8 = 300x200, D65): CIEDE2000 over skin texels median < 4,
     95th percentile < 12 (measured 3.24 and 9.47); the smooth shading field beats a global scale only."""
     from skinrender.avatar.bundle import read_texture
 
-    tex = resize_texture(read_texture(_james_dir() / "james.jpg"), 0.125)
+    tex = resize_texture(read_texture(james_dir / "james.jpg"), 0.125)
     maps, info = chromophore_maps(tex, fast_lut, illuminant="D65")
     assert info["delta_e2000_median"] < 4.0 and info["delta_e2000_p95"] < 12.0
     sel = maps["skin_mask"] >= 0.5
@@ -139,11 +125,11 @@ def test_inversion_on_the_james_scan_reproduces_the_texture(fast_lut):
     assert info["delta_e2000_median"] < flat["delta_e2000_median"]
 
 
-def test_avatar_maps_writes_exr_and_updates_the_bundle(fast_lut, tmp_path):
+def test_avatar_maps_writes_exr_and_updates_the_bundle(fast_lut, tmp_path, james_dir):
     from skinrender.avatar.bundle import load_bundle, make_bundle, validate_bundle
     from skinrender.avatar.maps import avatar_maps
 
-    src = _james_dir()
+    src = james_dir
     for name in ("james.obj", "james.obj.mtl", "james.jpg"):
         shutil.copyfile(src / name, tmp_path / name)       # a temporary copy, never into the repository
     bundle = make_bundle(tmp_path / "james.obj", licence="BSD-3-Clause", attribution="menpo3d 0.8.6")

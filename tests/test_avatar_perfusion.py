@@ -13,7 +13,6 @@ from skinrender.avatar import perfusion as pf
 from skinrender.errors import SkinrenderError
 
 REPO = Path(__file__).resolve().parent.parent
-JAMES = REPO.parent / "shared" / "assets" / "james_scan"
 
 
 def test_projection_inverts_the_pixel_rays():
@@ -95,22 +94,13 @@ def test_carry_back_sees_only_unoccluded_texels_facing_the_camera():
 
 # --------------------------------------------------------------------------- the shared scan
 
-@pytest.fixture(scope="module")
-def fast_lut():
-    from skinrender.optics.lut import build_lut, default_lut_path
-
-    return build_lut(default_lut_path(fast=True), fast=True, progress=False)
-
-
 @pytest.fixture
-def james_bundle(fast_lut, tmp_path):
-    if not JAMES.is_dir():
-        pytest.skip("../shared is absent (a user's fresh clone has none): skipping tests on the shared james scan")
+def james_bundle(fast_lut, tmp_path, james_dir):
     from skinrender.avatar.bundle import make_bundle
     from skinrender.avatar.maps import avatar_maps
 
     for name in ("james.obj", "james.obj.mtl", "james.jpg"):
-        shutil.copyfile(JAMES / name, tmp_path / name)     # a temporary copy: never write next to ../shared
+        shutil.copyfile(james_dir / name, tmp_path / name)     # a temporary copy: never write next to ../shared
     b = make_bundle(tmp_path / "james.obj", licence="BSD-3-Clause", attribution="menpo3d 0.8.6")
     avatar_maps(b, lut=fast_lut, scale=0.125)                 # downscaled texture: 300 x 200 maps
     return b
@@ -144,12 +134,13 @@ def test_bake_perfusion_on_the_scan(james_bundle):
     caster = pf.RayCaster(mesh)
     view = pf.orbit_view(centre, radius, 0.0, width=224)
     from skinrender.avatar.maps import resize_texture
+    from skinrender.avatar.texture import sample_bilinear
     from skinrender.post.face import detect_face
 
     rv = pf.render_view(caster, view, resize_texture(b.load_texture(), 0.25).astype(np.float32))
     face = detect_face(rv["image"])
     uv = rv["uv"]
-    on_img = pf._bilinear(perf.astype(np.float64), uv[..., 0] * 300 - 0.5, uv[..., 1] * 200 - 0.5) * rv["hit"]
+    on_img = sample_bilinear(perf.astype(np.float64), uv[..., 0] * 300 - 0.5, uv[..., 1] * 200 - 0.5) * rv["hit"]
     kp = {k: face.keypoint(k) for k in ("left_eye", "right_eye")}
 
     def at(xy, dx=0.0, dy=0.0):

@@ -10,60 +10,20 @@ import numpy as np
 import pytest
 
 from skinrender.errors import SkinrenderError
+from tests.helpers import make_sphere_bundle, write_map
 
-REPO = Path(__file__).resolve().parent.parent
-JAMES = REPO.parent / "shared" / "assets" / "james_scan"
 
 
 @pytest.fixture(scope="module")
-def fast_lut():
-    """The coarse test table (tests/conftest.py's session cache), also the renderer's table here."""
-    from skinrender.optics.lut import build_lut, default_lut_path
+def fast_lut(fast_lut):
+    """The coarse test table (tests/conftest.py), also the renderer's table in this module."""
     from skinrender.render import skin_bsdf
 
-    lut = build_lut(default_lut_path(fast=True), fast=True, progress=False)
+    lut = fast_lut
     old = skin_bsdf.get_default_lut()
     skin_bsdf.set_default_lut(lut)
     yield lut
     skin_bsdf.set_default_lut(old)
-
-
-def _write_map(path, arr):
-    from skinrender.io.exr import write_exr
-
-    write_exr(path, {"Y": np.asarray(arr, np.float32)})
-
-
-def make_sphere_bundle(folder: Path) -> Path:
-    """A 0.1 m sphere facing +Z with spherical UVs, a skin-coloured texture with a blue patch (not skin)
-    on the front, constant melanin/blood maps and a skin mask that is 0 on the patch."""
-    import imageio.v3 as iio
-    import trimesh
-
-    from skinrender.avatar.bundle import make_bundle
-
-    folder.mkdir(parents=True, exist_ok=True)
-    tm = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
-    p = tm.vertices / 0.1
-    uv = np.stack([0.5 + np.arctan2(p[:, 0], p[:, 2]) / (2 * np.pi), 0.5 + np.arcsin(np.clip(p[:, 1], -1, 1)) / np.pi], -1)
-    tm.visual = trimesh.visual.TextureVisuals(uv=uv)
-    tm.export(folder / "sphere.obj")
-    H, W = 32, 64
-    tex = np.empty((H, W, 3), np.uint8)
-    tex[:] = (200, 150, 125)
-    patch = np.zeros((H, W), bool)
-    patch[9:14, 28:37] = True             # rows from the top: v ~ 0.56-0.72, u ~ 0.44-0.58 (front, above centre)
-    tex[patch] = (30, 60, 200)
-    iio.imwrite(folder / "sphere.png", tex)
-    bundle = make_bundle(folder / "sphere.obj", texture=folder / "sphere.png", length_unit="m")
-    _write_map(folder / "skin.exr", np.where(patch, 0.0, 1.0))
-    _write_map(folder / "melanin.exr", np.full((H, W), 0.05))
-    _write_map(folder / "blood.exr", np.full((H, W), 0.02))
-    data = json.loads(bundle.read_text())
-    data["maps"] = {"skin_mask": {"path": "skin.exr"}, "melanin": {"path": "melanin.exr"},
-                    "blood": {"path": "blood.exr"}}
-    bundle.write_text(json.dumps(data))
-    return bundle
 
 
 @pytest.fixture(scope="module")
@@ -233,14 +193,14 @@ def test_bad_bundles_render_nothing(sphere_bundle, tmp_path):
     src = sphere_bundle.parent
     bad = tmp_path / "bad"
     shutil.copytree(src, bad)
-    _write_map(bad / "blood.exr", np.full((32, 64), np.nan))
+    write_map(bad / "blood.exr", np.full((32, 64), np.nan))
     with pytest.raises(SkinrenderError, match=r"(?s)not usable.*maps\.blood.*NaN"):
         render_avatar(bad / sphere_bundle.name, tmp_path / "o1", frames=2, spp=1, resolution=(8, 8), progress=False)
     assert not (tmp_path / "o1").exists()
     data = json.loads((src / sphere_bundle.name).read_text())
     del data["maps"]["melanin"]
     (bad / sphere_bundle.name).write_text(json.dumps(data))
-    _write_map(bad / "blood.exr", np.full((32, 64), 0.02))
+    write_map(bad / "blood.exr", np.full((32, 64), 0.02))
     with pytest.raises(SkinrenderError, match="avatar-maps"):
         render_avatar(bad / sphere_bundle.name, tmp_path / "o2", frames=2, spp=1, resolution=(8, 8), progress=False)
     assert not (tmp_path / "o2").exists()
@@ -254,16 +214,14 @@ def test_bad_bundles_render_nothing(sphere_bundle, tmp_path):
 # --------------------------------------------------------------------------- the shared scan
 
 @pytest.fixture(scope="module")
-def james_bundle(fast_lut, tmp_path_factory):
+def james_bundle(fast_lut, tmp_path_factory, james_dir):
     """The shared scan copied into a temporary folder, with maps fitted at 1/8 of the texture (300 x 200)."""
-    if not JAMES.is_dir():
-        pytest.skip("../shared is absent (a user's fresh clone has none): skipping tests on the shared james scan")
     from skinrender.avatar.bundle import make_bundle
     from skinrender.avatar.maps import avatar_maps
 
     d = tmp_path_factory.mktemp("james_render")
     for name in ("james.obj", "james.obj.mtl", "james.jpg"):
-        shutil.copyfile(JAMES / name, d / name)        # never write next to ../shared
+        shutil.copyfile(james_dir / name, d / name)        # never write next to ../shared
     b = make_bundle(d / "james.obj", licence="BSD-3-Clause", attribution="menpo3d 0.8.6")
     avatar_maps(b, lut=fast_lut, scale=0.125)
     return b

@@ -20,7 +20,7 @@ def test_newest_new_enough_libllvm_wins(fake_libdir):
 
 
 def test_only_old_libllvm_gives_a_clear_error(fake_libdir):
-    # Debian 12's default libLLVM 15 crashes Dr.Jit 1.5 (../shared/DESIGN-NOTES.md): it must not be picked
+    # Debian 12's default libLLVM 15 crashes Dr.Jit 1.5.0 (skinrender.render.backend.MIN_LLVM_MAJOR): never pick it
     (fake_libdir / "libLLVM-15.so").write_bytes(b"")
     assert backend.find_libllvm() is None
     with pytest.raises(SkinrenderError, match="libllvm19"):

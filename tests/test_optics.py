@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,14 +13,10 @@ from skinrender.optics.adding_doubling import Slab, layer_matrices, optical_slab
 from skinrender.optics.layers import (DEFAULT_BLOOD_FRACTION, DEFAULT_SO2, FITZPATRICK_MELANIN, SkinLayerModel,
                                       skin_reflectance, skin_rt)
 
-SHARED_TABLE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "hemoglobin_molar_extinction.tsv"
-
-
 # ----------------------------------------------------------------------------------------------- data
-def test_packaged_hemoglobin_table_equals_shared_copy():
-    if not SHARED_TABLE.exists():
-        pytest.skip("../shared/data/hemoglobin_molar_extinction.tsv is absent (shared material not mounted)")
-    rows = [line.split("\t") for line in SHARED_TABLE.read_text().splitlines()[2:] if line.strip()]
+def test_packaged_hemoglobin_table_equals_shared_copy(shared_dir):
+    shared_table = shared_dir / "data" / "hemoglobin_molar_extinction.tsv"
+    rows = [line.split("\t") for line in shared_table.read_text().splitlines()[2:] if line.strip()]
     ref = np.array(rows, dtype=float)
     tab = load_hemoglobin_extinction()
     np.testing.assert_array_equal(tab.wavelength_nm, ref[:, 0])

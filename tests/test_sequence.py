@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from skinrender.errors import SkinrenderError
+from skinrender.physio.blood import DEFAULT_AMPLITUDE, DEFAULT_SO2_ARTERIAL
 from skinrender.render import backend
 
 pytestmark = [pytest.mark.render, pytest.mark.slow]
@@ -282,7 +283,7 @@ def test_chart_patches_pulse_at_the_heart_rate_and_darken_at_systole(mi, skin, t
     # the blood AOV follows blood_0 (1 + amplitude * perfusion * p) on skin pixels
     ch0, a0 = read_exr(out / f"frame_{int(np.argmax(pulse.value)):05d}.exr")
     on = ch0["skin_mask"] > 0.5
-    expected = 0.01 * (1 + 0.05 * ch0["perfusion"][on] * a0["pulse"])
+    expected = 0.01 * (1 + DEFAULT_AMPLITUDE * ch0["perfusion"][on] * a0["pulse"])
     np.testing.assert_allclose(ch0["blood"][on], expected, rtol=1e-5)  # 0.01: the chart's default blood
 
 
@@ -307,6 +308,74 @@ def test_chart_melanin_defaults_are_the_fitzpatrick_table():
     d = scene_defaults(scenes_dir() / CHART_SCENE)
     for k, v in lut_values.items():
         assert float(d[k]) == pytest.approx(v, abs=5e-3), k
+
+
+def test_scene_pulse_defaults_are_physio_blood():
+    """Every scene's <default> of a pulse parameter is the value skinrender.physio.blood owns."""
+    from skinrender.render.scene import PULSE_PARAMETER_DEFAULTS, scene_defaults, scenes_dir
+
+    owners = {"amplitude": DEFAULT_AMPLITUDE, "so2_arterial": DEFAULT_SO2_ARTERIAL}
+    assert PULSE_PARAMETER_DEFAULTS == owners
+    files = sorted(scenes_dir().glob("*.xml"))
+    assert len(files) >= 2
+    checked = 0
+    for path in files:
+        for name, value in scene_defaults(path).items():
+            if name in owners:
+                assert float(value) == owners[name], (path.name, name, value)
+                checked += 1
+    assert checked >= 2  # the chart and the head template declare $amplitude
+
+
+def test_chart_renders_with_the_default_amplitude(mi, skin):
+    """The chart's BSDFs hold DEFAULT_AMPLITUDE whatever its XML <default> says; a caller's value wins."""
+    from skinrender.render.scene import CHART_SCENE, load_scene, scenes_dir
+
+    for overrides, expected in (({}, DEFAULT_AMPLITUDE), ({"amplitude": 0.02}, 0.02)):
+        params = mi.traverse(load_scene(scenes_dir() / CHART_SCENE, variant="llvm_ad_spectral", res_w=8, res_h=6,
+                                        **overrides))
+        held = [float(params[f"skin_{i}.amplitude"][0]) for i in range(1, 7)]
+        np.testing.assert_allclose(held, expected, rtol=1e-6)
+    with pytest.raises(SkinrenderError, match="amplitude must be a finite number in"):
+        load_scene(scenes_dir() / CHART_SCENE, variant="llvm_ad_spectral", amplitude=0.5)
+
+
+def _pulse_sources(side):
+    return {(b, k): (e["value"], e["source"]) for b, d in side["parameters"]["pulse_parameters"].items()
+            for k, e in d.items()}
+
+
+def test_sidecar_records_the_pulse_parameters_and_their_source(mi, skin, tmp_path):
+    """sequence.json: amplitude, arterial and baseline so2, blood of each skin BSDF; default, scene, command line."""
+    from skinrender.render.job import render_scene_file
+    from skinrender.render.scene import CHART_SCENE, scenes_dir
+
+    def render(scene, name, amplitude=None, params=()):
+        return render_scene_file(scene, tmp_path / name, frames=2, fps=30.0, bpm=72.0, waveform="sine", spp=2,
+                                 resolution=(16, 12), amplitude=amplitude, seed=0, mode="fast",
+                                 variant="llvm_ad_spectral", params=list(params), overwrite=False, progress=False)
+
+    chart = scenes_dir() / CHART_SCENE
+    got = _pulse_sources(render(chart, "default"))
+    assert sorted({b for b, _ in got}) == [f"skin_{i}" for i in range(1, 7)]
+    for i in range(1, 7):
+        assert got[(f"skin_{i}", "amplitude")] == (DEFAULT_AMPLITUDE, "default")
+        assert got[(f"skin_{i}", "so2_arterial")] == (DEFAULT_SO2_ARTERIAL, "default")
+        assert got[(f"skin_{i}", "so2")] == (0.75, "default") and got[(f"skin_{i}", "blood")] == (0.01, "default")
+
+    got = _pulse_sources(render(chart, "cli", amplitude=0.02, params=["so2=0.6"]))
+    assert got[("skin_3", "amplitude")] == (0.02, "command line") and got[("skin_3", "so2")] == (0.6, "command line")
+    assert got[("skin_3", "blood")] == (0.01, "default")
+
+    text = chart.read_text().replace('<default name="so2" value="0.75"/>', '<default name="so2" value="0.6"/>')
+    patch_1 = text.index('id="skin_1"')
+    amp = text.index('value="$amplitude"', patch_1)
+    own = tmp_path / "own_chart.xml"
+    own.write_text(text[:amp] + 'value="0.03"' + text[amp + len('value="$amplitude"'):])
+    got = _pulse_sources(render(own, "scene", amplitude=0.02))
+    assert got[("skin_1", "amplitude")] == (0.03, "scene")  # a literal in the file: the command line cannot reach it
+    assert got[("skin_2", "amplitude")] == (0.02, "command line")
+    assert got[("skin_2", "so2")] == (0.6, "scene")
 
 
 def test_render_cli_and_demo(mi, skin, tmp_path, capsys):

@@ -1,4 +1,4 @@
-"""Tests of the Mitsuba 3 ``skin`` BSDF (skinrender/render/skin_bsdf.py).
+"""Tests of the Mitsuba 3 ``skin`` BSDF (skinrender/render/skin_bsdf.py, its plugin class in skin_plugin.py).
 
 Renders are tiny (16x16 to 24x24, few spp).  Most tests use synthetic
 SkinLUT-like tables built here (same attributes as
@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from skinrender.errors import SkinrenderError
+from skinrender.physio.blood import DEFAULT_AMPLITUDE, DEFAULT_SO2_ARTERIAL, MAX_AMPLITUDE, effective_blood_so2
 from skinrender.render import skin_bsdf as sb
 
 pytestmark = pytest.mark.render
@@ -115,12 +116,12 @@ def test_fresnel_matches_mitsuba_and_judd(mi):
 
 
 def test_pulse_model_mass_balance():
-    blood, so2 = sb.effective_blood_so2(0.02, 0.75, 1.0, 1.0, amplitude=0.05, so2_arterial=0.97)
+    blood, so2 = effective_blood_so2(0.02, 0.75, 1.0, 1.0, amplitude=0.05, so2_arterial=0.97)
     # blood_0 (1 + amplitude perfusion pulse)
     assert blood == pytest.approx(0.021, rel=1e-12)
     # (blood_0 so2_0 + dblood so2_art) / (blood_0 + dblood)
     assert so2 == pytest.approx((0.02 * 0.75 + 0.001 * 0.97) / 0.021, rel=1e-12)
-    blood, so2 = sb.effective_blood_so2(0.02, 0.75, 0.0, 5.0)  # zero perfusion: no change
+    blood, so2 = effective_blood_so2(0.02, 0.75, 0.0, 5.0)  # zero perfusion: no change
     assert (blood, so2) == (pytest.approx(0.02), pytest.approx(0.75))
 
 
@@ -279,7 +280,7 @@ def _const_map(mi, v):
     return {"type": "bitmap", "data": mi.TensorXf(np.full((1, 1, 1), v, np.float32)), "raw": True}
 
 
-# Kernel paths (skin_bsdf._update_tables): uniform chromophores -> per-frame spectrum;
+# Kernel paths (skin_plugin.SkinBSDF._update_tables): uniform chromophores -> per-frame spectrum;
 # constant melanin -> 3-D melanin slice; melanin map -> 4-D table.
 PATHS = ["spectrum", "slice", "table4d"]
 
@@ -301,7 +302,7 @@ def test_forward_derivative_wrt_pulse(mi, path):
     """d R / d pulse by forward-mode AD equals a central finite difference (and is < 0 in green)."""
     import drjit as dr
 
-    bsdf = _path_bsdf(mi, path, amplitude=0.5, blood=0.03)
+    bsdf = _path_bsdf(mi, path, amplitude=MAX_AMPLITUDE, blood=0.03)
     params = mi.traverse(bsdf)
     si = _si(mi, dr, 1, [450.0, 542.0, 577.0, 650.0])
     ctx = mi.BSDFContext()
@@ -394,7 +395,7 @@ def test_uniform_spectrum_path_follows_parameters(mi, lut_mode):
     lut = synthetic_lut()
     sb.set_default_lut(lut)
     try:
-        bsdf = _path_bsdf(mi, "spectrum", lut_mode=lut_mode, amplitude=0.3, blood=0.02, so2=0.6, melanin=0.2)
+        bsdf = _path_bsdf(mi, "spectrum", lut_mode=lut_mode, amplitude=0.07, blood=0.02, so2=0.6, melanin=0.2)
     finally:
         sb.set_default_lut(synthetic_lut())
     packed = sb.pack_lut(lut, lut_mode)
@@ -408,7 +409,7 @@ def test_uniform_spectrum_path_follows_parameters(mi, lut_mode):
         params["pulse"] = pulse
         params["blood.value"] = blood_0
         params.update()
-        blood, so2 = sb.effective_blood_so2(f32(blood_0), f32(0.6), 1.0, pulse, f32(0.3), f32(sb.DEFAULT_SO2_ARTERIAL))
+        blood, so2 = effective_blood_so2(f32(blood_0), f32(0.6), 1.0, pulse, f32(0.07), f32(DEFAULT_SO2_ARTERIAL))
         got = np.array(bsdf.eval_diffuse_reflectance(si))
         ref = np.stack([packed.lookup(wl[j], f32(0.2), blood, so2) for j in range(4)])
         np.testing.assert_allclose(got, ref, rtol=2e-5, atol=2e-6)
@@ -447,7 +448,7 @@ def test_slice_path_matches_numpy(mi, lut_mode):
 @pytest.mark.parametrize("lut_mode", ["fast", "exact"])
 def test_kernel_paths_render_the_same(mi, lut_mode):
     """Same-seed renders through the spectrum, slice and 4-D paths agree (same model, same sampling)."""
-    props = {"lut_mode": lut_mode, "amplitude": 0.5, "blood": 0.03, "pulse": 0.7}
+    props = {"lut_mode": lut_mode, "amplitude": MAX_AMPLITUDE, "blood": 0.03, "pulse": 0.7}
     imgs = {}
     for path in PATHS:
         d = {"type": "skin", **props}
@@ -490,7 +491,7 @@ def test_path_tracer_reads_the_table_once_per_bounce(mi):
 def test_pulse_darkens_green_without_recompile(mi):
     import drjit as dr
 
-    sc = scene(mi, {"type": "skin", "amplitude": 0.5, "blood": 0.03}, res=24, spp=4)
+    sc = scene(mi, {"type": "skin", "amplitude": MAX_AMPLITUDE, "blood": 0.03}, res=24, spp=4)
     params = mi.traverse(sc)
     assert "skin.pulse" in params
     # Positive control: a new compile-time literal (specular) does compile a new kernel.
@@ -498,7 +499,7 @@ def test_pulse_darkens_green_without_recompile(mi):
     import random
 
     fresh = 0.5 + random.SystemRandom().random() * 0.4
-    control = scene(mi, {"type": "skin", "specular": fresh, "amplitude": 0.5, "blood": 0.03}, res=24, spp=4)
+    control = scene(mi, {"type": "skin", "specular": fresh, "amplitude": MAX_AMPLITUDE, "blood": 0.03}, res=24, spp=4)
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
         dr.kernel_history_clear()
         img0 = render(mi, sc, seed=7)
@@ -558,6 +559,53 @@ def test_registration_is_explicit():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "before: fails" in r.stdout and "after: ok face" in r.stdout
+
+
+def test_pulse_properties_are_validated_by_physio_blood(mi):
+    """The BSDF's amplitude and arterial so2 default to, and are checked by, skinrender.physio.blood."""
+    params = mi.traverse(mi.load_dict({"type": "skin"}))
+    assert params["amplitude"][0] == pytest.approx(DEFAULT_AMPLITUDE, rel=1e-6)
+    assert params["so2_arterial"][0] == pytest.approx(DEFAULT_SO2_ARTERIAL, rel=1e-6)
+    with pytest.raises(Exception, match=r"skin BSDF 'amplitude' must be a finite number in \[0, 0.1\]"):
+        mi.load_dict({"type": "skin", "amplitude": MAX_AMPLITUDE * 1.5})
+    with pytest.raises(Exception, match=r"skin BSDF 'so2_arterial' must be a finite number in \[0, 1\]"):
+        mi.load_dict({"type": "skin", "so2_arterial": 1.2})
+
+
+def test_one_plugin_class_per_variant():
+    """Switching variants makes a second class (skin_plugin executed again); the first keeps working."""
+    from skinrender.render import backend
+
+    if backend.find_libllvm() is None:  # pragma: no cover - machine dependent
+        pytest.skip("needs the LLVM backend")
+    code = textwrap.dedent("""
+        import numpy as np
+        import drjit as dr
+        from skinrender.render import skin_bsdf as sb
+        from skinrender.render.backend import set_variant
+        class L: pass
+        lut = L()
+        lut.wavelength_nm = np.arange(350.0, 841.0, 10.0)
+        lut.melanin_fraction = np.array([0.0, 0.5]); lut.blood_fraction = np.array([0.0, 0.1])
+        lut.so2 = np.array([0.0, 1.0]); lut.params = {}
+        lut.reflectance = np.full((len(lut.wavelength_nm), 2, 2, 2), 0.4, np.float32)
+        def albedo():
+            mi = set_variant("llvm_ad_spectral")
+            si = dr.zeros(mi.SurfaceInteraction3f)
+            si.wi = mi.Vector3f(0, 0, 1)
+            si.wavelengths = mi.Spectrum(500, 550, 600, 650)
+            return np.array(mi.load_dict({"type": "skin"}).eval_diffuse_reflectance(si)).ravel()
+        llvm = sb.register_skin_bsdf(lut=lut, variant="llvm_ad_spectral")
+        first = albedo()
+        scalar = sb.register_skin_bsdf(variant="scalar_spectral")
+        assert scalar is not llvm and scalar.__mro__[1] is not llvm.__mro__[1]
+        assert sb.register_skin_bsdf(variant="llvm_ad_spectral") is llvm
+        np.testing.assert_array_equal(albedo(), first)
+        print("ok", first)
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=dict(os.environ))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "ok [0.4 0.4 0.4 0.4]" in r.stdout
 
 
 @pytest.fixture(scope="module")

@@ -33,7 +33,7 @@ def test_paper_weights_error_grows_with_melanin(check):
 def test_avatar_check_on_a_small_bundle(tmp_path):
     """The avatar variant of the check runs on a rendered bundle and finds the paper's triple off the physics."""
     from skinrender.analysis.weight_check import rendered_avatar_weight_check
-    from tests.test_avatar_render import make_sphere_bundle
+    from tests.helpers import make_sphere_bundle
 
     bundle = make_sphere_bundle(tmp_path / "sphere")
     r = rendered_avatar_weight_check(bundle, resolution=(48, 48), spp=8)

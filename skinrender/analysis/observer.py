@@ -110,6 +110,52 @@ def observe_frames(frames: np.ndarray, fps: float, model: str = DEFAULT_OBSERVER
     return {"model": model, "heart_rate_bpm": float(r["hr"]), "sqi": float(r["SQI"])}
 
 
+#: Frame rate of a frame folder without a sidecar: the 30 fps open-rppg's networks are run at (module docstring).
+FOLDER_DEFAULT_FPS = 30.0
+
+
+def _folder_fps(folder: Path) -> float:
+    """The frame rate of a frame folder: its ``groundtruth.json``'s ``fps`` (a finite number > 0), else
+    :data:`FOLDER_DEFAULT_FPS`; a sidecar that cannot be read is an error, not a guess."""
+    import json
+
+    from skinrender.checks import positive_float
+
+    side = folder / "groundtruth.json"
+    if not side.exists():
+        return FOLDER_DEFAULT_FPS
+    try:
+        data = json.loads(side.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise SkinrenderError(f"'{side}' is not valid JSON ({exc}); restore the sidecar skinrender wrote, or "
+                              "remove it to observe at 30 fps") from None
+    if not isinstance(data, dict) or "fps" not in data:
+        raise SkinrenderError(f"'{side}' has no frame rate (\"fps\"); restore the sidecar skinrender wrote, or "
+                              "remove it to observe at 30 fps")
+    return positive_float(f"the frame rate (\"fps\") in '{side}'", data["fps"])
+
+
+def _folder_frames(folder: Path, rng) -> list[np.ndarray]:
+    """The ``frame_*.png`` of a folder, 8- or 16-bit RGB all of one size, dithered to 8 bits."""
+    from skinrender.io.images import read_image_array
+    from skinrender.io.media import quantize
+
+    files = sorted(folder.glob("frame_*.png"))
+    if not files:
+        raise SkinrenderError(f"'{folder}' holds no frame_*.png files")
+    arrs = []
+    for f in files:
+        a = read_image_array(f, "frame")
+        if a.ndim != 3 or a.shape[2] != 3 or a.dtype not in (np.uint8, np.uint16):
+            raise SkinrenderError(f"frame '{f}' is not an 8- or 16-bit RGB image (shape {a.shape}, {a.dtype})")
+        if arrs and a.shape[:2] != arrs[0].shape[:2]:
+            raise SkinrenderError(f"frame '{f}' is {a.shape[1]}x{a.shape[0]} pixels but '{files[0].name}' is "
+                                  f"{arrs[0].shape[1]}x{arrs[0].shape[0]}; every frame of a clip has one size")
+        code = a.astype(np.float32) / (np.float32(257.0) if a.dtype == np.uint16 else np.float32(1.0))
+        arrs.append(quantize(code, 8, rng))
+    return arrs
+
+
 def observe_video(path, model: str = DEFAULT_OBSERVER, seed: int = 0) -> dict:
     """Read a clip (video file or png16 frame folder), dither to 8 bits, observe."""
     from skinrender.io.media import open_source, quantize
@@ -117,22 +163,10 @@ def observe_video(path, model: str = DEFAULT_OBSERVER, seed: int = 0) -> dict:
     p = Path(path)
     rng = np.random.default_rng(seed)
     if p.is_dir():
-        from skinrender.io.images import read_image_array
-
-        files = sorted(p.glob("frame_*.png"))
-        if not files:
-            raise SkinrenderError(f"'{p}' holds no frame_*.png files")
-        arrs = []
-        for f in files:
-            a = read_image_array(f)
-            code = a.astype(np.float32) / (np.float32(257.0) if a.dtype == np.uint16 else np.float32(1.0))
-            arrs.append(quantize(code, 8, rng))
-        import json
-
-        side = p / "groundtruth.json"
-        fps = json.loads(side.read_text())["fps"] if side.exists() else 30.0
+        fps = _folder_fps(p)
+        arrs = _folder_frames(p, rng)
     else:
-        src = open_source(p)
+        src = open_source(p, short_hint="re-encode it")
         if src.kind != "video":
             raise SkinrenderError(f"'{p}' is not a video")
         fps = src.fps

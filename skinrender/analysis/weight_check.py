@@ -12,8 +12,8 @@ with the paper's ``w = (0.23, 0.41, 0.36)``.  The direction of the prediction is
 **angle** between ``dI`` and ``w`` measures the colour error; for the **magnitude** one gamma is fitted by least
 squares over all skin pixels of all patches (the paper uses one gamma for everyone), and the relative magnitude
 error per patch shows what a single additive triple gets wrong per skin type.  The same figures from the model
-alone (:func:`skinrender.optics.skin_colour.pulsatile_colour`, same LUT, blood, so2 and amplitude) are reported next to them:
-for these flat patches they must agree.
+alone (:func:`skinrender.optics.skin_colour.pulsatile_colour`, same LUT, and the blood, so2, arterial so2 and
+amplitude the rendered BSDFs hold) are reported next to them: for these flat patches they must agree.
 """
 
 from __future__ import annotations
@@ -22,111 +22,124 @@ from pathlib import Path
 
 import numpy as np
 
-from skinrender.colorimetry import encode_srgb
+from skinrender.colorimetry import angle_deg, encode_srgb
+from skinrender.datasets.published import PAPER_WEIGHTS
 from skinrender.errors import SkinrenderError
 
 __all__ = ["rendered_weight_check"]
 
-PAPER_W = np.array([0.23, 0.41, 0.36])
+#: The paper's weights ``w`` of eqs. (1)-(3) (McDuff & Nowara 2021), as printed.
+PAPER_W = np.asarray(PAPER_WEIGHTS, dtype=np.float64)
+
+#: Chart pulse parameters the model side needs, as the skin BSDFs of the render hold them.
+_CHART_PULSE_PARAMETERS = ("amplitude", "so2_arterial", "so2", "blood")
 
 
-def _angle(a, b) -> float:
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    c = np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-300)
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+def _chart_pulse_parameters(per_bsdf: dict) -> dict[str, float]:
+    """The pulse parameters all six chart patches share (read back from the render's BSDFs)."""
+    values = {name: {p[name] for p in per_bsdf.values()} for name in _CHART_PULSE_PARAMETERS}
+    mixed = [name for name, v in values.items() if len(v) != 1 or None in v]
+    if len(per_bsdf) != 6 or mixed:
+        raise SkinrenderError(f"the chart's six skin BSDFs must share one uniform {', '.join(mixed) or 'value'} each "
+                              f"(found {len(per_bsdf)} skin BSDFs: {per_bsdf})")
+    return {name: v.pop() for name, v in values.items()}
 
 
-def rendered_weight_check(*, resolution=(120, 80), spp: int = 64, seed: int = 5, pulse_low: float = -1.0,
-                          pulse_high: float = 1.0, variant: str | None = None) -> dict:
-    """Render the chart at two pulse values and compare the colour change with eqs. (1)-(3); see module doc."""
-    from skinrender.optics.layers import FITZPATRICK_MELANIN
-    from skinrender.optics.skin_colour import pulsatile_colour
-    from skinrender.render.backend import mitsuba
-    from skinrender.render.scene import CHART_SCENE, chart_overrides, load_scene, scene_defaults, scenes_dir
-    from skinrender.render.sequence import find_pulse_keys, pulse_drives, render_aovs, sequence_integrator, set_pulse
+def _patch_labels(mask: np.ndarray, height: int) -> tuple[np.ndarray, list[int]]:
+    """Connected skin patches of the chart render: ``(labels 1..6, label - 1 of types I..VI)``.
 
-    if pulse_high <= pulse_low:
-        raise SkinrenderError("pulse_high must exceed pulse_low")
-    mi = mitsuba(variant)
-    import drjit as dr
-
-    path = scenes_dir() / CHART_SCENE
-    defaults = scene_defaults(path)
-    w, h = resolution
-    scene = load_scene(path, variant=variant, res_w=w, res_h=h, spp=spp, **chart_overrides())
-    from skinrender.render.skin_bsdf import _resolve_lut
-
-    lut = _resolve_lut(None)  # the very table the rendered BSDFs use, so model and image cannot drift apart
-    params = mi.traverse(scene)
-    drives = pulse_drives(find_pulse_keys(params))
-    aovs, _ = render_aovs(mi, dr, scene, params, drives, ("skin_mask", "perfusion"))
-    integrator, _ = sequence_integrator(scene)
-    imgs = {}
-    for p in (pulse_low, pulse_high):
-        set_pulse(mi, dr, params, drives, p)
-        imgs[p] = np.array(mi.render(scene, params, integrator=integrator, seed=seed, spp=spp), np.float64)[..., :3]
-    # patch labels: the chart is a 3 x 2 grid of patches, types I..VI row-major from the top left
-    mask = aovs["skin_mask"] > 0.5
-    perf = aovs["perfusion"]
-    lab = np.zeros(mask.shape, int)
+    The chart is a 3 x 2 grid of patches, types I..VI row-major from the top left."""
     from scipy import ndimage
 
     lab, n = ndimage.label(mask)
     if n != 6:
         raise SkinrenderError(f"expected 6 skin patches in the chart render, found {n}; use a larger resolution")
     cents = ndimage.center_of_mass(mask, lab, range(1, 7))
-    order = sorted(range(6), key=lambda i: (round(cents[i][0] / (h / 4)), cents[i][1]))
-    types = list(FITZPATRICK_MELANIN)
-    i0, i1 = imgs[pulse_low], imgs[pulse_high]
+    return lab, sorted(range(6), key=lambda i: (round(cents[i][0] / (height / 4)), cents[i][1]))
+
+
+def _patch_row(skin_type: str, sel, i0, i1, d_enc, perf, gamma: float, d_pulse: float, pulse_low: float,
+               pulse_high: float, chart: dict, lut) -> dict:
+    """One patch's figures: the image's colour change against the model's and against the paper's ``w``."""
+    from skinrender.optics.layers import FITZPATRICK_MELANIN
+    from skinrender.optics.skin_colour import pulsatile_colour
+
+    dl, de = (i1 - i0)[sel], d_enc[sel]
+    mean_dl, mean_de = dl.mean(0), de.mean(0)
+    pix_angles = [angle_deg(v, np.sign(d_pulse) * PAPER_W) for v in de]  # prediction points along sign(dPulse) w
+    pred = gamma * PAPER_W[None, :] * perf[sel][:, None] * d_pulse
+    mag_err = float(np.median(np.linalg.norm(pred, axis=1) / np.linalg.norm(de, axis=1) - 1.0))
+    kw = dict(blood_fraction=chart["blood"], so2=chart["so2"], amplitude=chart["amplitude"],
+              so2_arterial=chart["so2_arterial"], lut=lut)
+    hi = pulsatile_colour(FITZPATRICK_MELANIN[skin_type], pulse=pulse_high, **kw)["linear"]
+    lo = pulsatile_colour(FITZPATRICK_MELANIN[skin_type], pulse=pulse_low, **kw)["linear"]
+    model_change = np.asarray(hi["pulsed"]) - np.asarray(lo["pulsed"])
+    model_rel = model_change / np.asarray(hi["steady"])
+    # the image's steady value includes the blood-independent surface reflection (specular lobe), so its
+    # relative change is smaller than the model's diffuse-only one where the diffuse part is dim
+    rel_img = mean_dl / (0.5 * (i0[sel] + i1[sel])).mean(0)
+    return {
+        "skin_type": skin_type,
+        "melanin_fraction": FITZPATRICK_MELANIN[skin_type],
+        "pixels": int(sel.sum()),
+        "image_weights_linear": (mean_dl / mean_dl.sum()).tolist(),
+        "model_weights_linear": (model_change / model_change.sum()).tolist(),
+        "angle_image_vs_model_linear_deg": angle_deg(mean_dl, model_change),
+        "image_relative_change": rel_img.tolist(),
+        "model_relative_change_diffuse_only": model_rel.tolist(),
+        "image_weights_encoded": (mean_de / mean_de.sum()).tolist(),
+        "angle_vs_paper_encoded_deg_median": float(np.median(pix_angles)),
+        "angle_vs_paper_linear_deg": angle_deg(mean_dl, np.sign(d_pulse) * PAPER_W),
+        "magnitude_error_with_global_gamma": mag_err,
+        "change_code_values_green": float(mean_de[1]),
+    }
+
+
+def rendered_weight_check(*, resolution=(120, 80), spp: int = 64, seed: int = 5, pulse_low: float = -1.0,
+                          pulse_high: float = 1.0, variant: str | None = None) -> dict:
+    """Render the chart at two pulse values and compare the colour change with eqs. (1)-(3); see module doc.
+
+    The chart renders with the pulse parameters of :mod:`skinrender.physio.blood` (the scene loader sets
+    them); the model side uses the values the rendered BSDFs hold."""
+    from scipy import ndimage
+
+    from skinrender.optics.layers import FITZPATRICK_MELANIN
+    from skinrender.render.scene import CHART_SCENE, chart_overrides, load_scene, scenes_dir
+    from skinrender.render.sequence import render_at_pulses
+    from skinrender.render.skin_bsdf import resolve_lut
+
+    if pulse_high <= pulse_low:
+        raise SkinrenderError("pulse_high must exceed pulse_low")
+    w, h = resolution
+    scene = load_scene(scenes_dir() / CHART_SCENE, variant=variant, res_w=w, res_h=h, spp=spp, **chart_overrides())
+    lut = resolve_lut(None)  # the very table the rendered BSDFs use, so model and image cannot drift apart
+    r = render_at_pulses(scene, (pulse_low, pulse_high), spp=spp, seed=seed)
+    chart = _chart_pulse_parameters(r["pulse_parameters"])
+    mask = r["aovs"]["skin_mask"] > 0.5
+    perf = r["aovs"]["perfusion"]
+    lab, order = _patch_labels(mask, h)
+    i0, i1 = r["images"][pulse_low], r["images"][pulse_high]
     exposure = 0.5 / max(float(np.percentile(i0[mask], 99)), 1e-12)
     e0, e1 = encode_srgb(exposure * i0) * 255.0, encode_srgb(exposure * i1) * 255.0
-    d_lin, d_enc = i1 - i0, e1 - e0
+    d_enc = e1 - e0
     d_pulse = -(pulse_high - pulse_low)  # the paper's Pulse_t is the negated blood-volume pulse
     # one gamma for everyone, least squares over skin pixels (encoded code values, as the photo pipeline)
     pred_unit = PAPER_W[None, :] * perf[mask][:, None] * d_pulse
     gamma = float((pred_unit * d_enc[mask]).sum() / (pred_unit * pred_unit).sum())
-    amp = float(defaults.get("amplitude", 0.05))
     rows = []
-    for k, idx in enumerate(order):
+    for skin_type, idx in zip(FITZPATRICK_MELANIN, order):
         sel = lab == idx + 1
         sel &= ndimage.binary_erosion(sel, iterations=2)
-        t = types[k]
-        dl, de = d_lin[sel], d_enc[sel]
-        mean_dl, mean_de = dl.mean(0), de.mean(0)
-        pix_angles = [_angle(v, np.sign(d_pulse) * PAPER_W) for v in de]  # prediction points along sign(dPulse) w
-        pred = gamma * PAPER_W[None, :] * perf[sel][:, None] * d_pulse
-        mag_err = float(np.median(np.linalg.norm(pred, axis=1) / np.linalg.norm(de, axis=1) - 1.0))
-        kw = dict(blood_fraction=float(defaults.get("blood", 0.01)), so2=float(defaults.get("so2", 0.75)),
-                  amplitude=amp, lut=lut)
-        hi = pulsatile_colour(FITZPATRICK_MELANIN[t], pulse=pulse_high, **kw)["linear"]
-        lo = pulsatile_colour(FITZPATRICK_MELANIN[t], pulse=pulse_low, **kw)["linear"]
-        model_change = np.asarray(hi["pulsed"]) - np.asarray(lo["pulsed"])
-        model_rel = model_change / np.asarray(hi["steady"])
-        # the image's steady value includes the blood-independent surface reflection (specular lobe), so its
-        # relative change is smaller than the model's diffuse-only one where the diffuse part is dim
-        rel_img = mean_dl / (0.5 * (i0[sel] + i1[sel])).mean(0)
-        rows.append({
-            "skin_type": t,
-            "melanin_fraction": FITZPATRICK_MELANIN[t],
-            "pixels": int(sel.sum()),
-            "image_weights_linear": (mean_dl / mean_dl.sum()).tolist(),
-            "model_weights_linear": (model_change / model_change.sum()).tolist(),
-            "angle_image_vs_model_linear_deg": _angle(mean_dl, model_change),
-            "image_relative_change": rel_img.tolist(),
-            "model_relative_change_diffuse_only": model_rel.tolist(),
-            "image_weights_encoded": (mean_de / mean_de.sum()).tolist(),
-            "angle_vs_paper_encoded_deg_median": float(np.median(pix_angles)),
-            "angle_vs_paper_linear_deg": _angle(mean_dl, np.sign(d_pulse) * PAPER_W),
-            "magnitude_error_with_global_gamma": mag_err,
-            "change_code_values_green": float(mean_de[1]),
-        })
+        rows.append(_patch_row(skin_type, sel, i0, i1, d_enc, perf, gamma, d_pulse, pulse_low, pulse_high, chart,
+                               lut))
     return {
         "scene": "scenes/skin_chart.xml",
         "resolution": [w, h], "spp": spp, "seed": seed,
-        "pulse_low": pulse_low, "pulse_high": pulse_high, "amplitude": amp,
+        "pulse_low": pulse_low, "pulse_high": pulse_high, "amplitude": chart["amplitude"],
+        "pulse_parameters": chart,
         "exposure_rule": "99th percentile of skin pixels at diastole encodes to 0.5",
         "fitted_gamma_code_values": gamma,
-        "variant": mi.variant(),
+        "variant": r["variant"],
         "rows": rows,
     }
 
@@ -176,7 +189,7 @@ def rendered_avatar_weight_check(bundle_path, *, resolution=(128, 128), spp: int
         if sel.sum() < 10:
             continue
         de, pred = de_all[sel], pred_all[sel]
-        angles = [_angle(v, np.sign(d_pulse) * PAPER_W) for v in de]
+        angles = [angle_deg(v, np.sign(d_pulse) * PAPER_W) for v in de]
         mag = np.linalg.norm(pred, axis=1) / np.maximum(np.linalg.norm(de, axis=1), 1e-12) - 1.0
         rows.append({"skin_type": t, "pixels": int(sel.sum()),
                      "angle_vs_paper_encoded_deg_median": float(np.median(angles)),

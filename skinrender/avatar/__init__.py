@@ -1,10 +1,14 @@
 """3-D scan avatars: validated asset bundles, mesh loading, skin mask and chromophore maps in UV space.
 
 * :mod:`.bundle` -- the bundle schema (``assets_schema/avatar_bundle.schema.json``), validation with a
-  JSON path per problem, :func:`load_bundle`, :func:`make_bundle`;
+  JSON path per problem, :func:`load_bundle`, :func:`make_bundle`, writing maps next to a bundle;
 * :mod:`.mesh` -- trimesh -> arrays in metres and Mitsuba's +Y up, UV seams kept; a ``mi.Mesh``;
-* :mod:`.maps` -- skin mask and melanin/blood maps by inverting the spectral skin model per texel;
-* :mod:`.cli` -- the ``validate-asset``, ``make-bundle`` and ``avatar-maps`` subcommands.
+* :mod:`.texture` -- UV-space helpers: bilinear sampling, nearest-texel fill;
+* :mod:`.maps` -- texture skin mask and melanin/blood maps by inverting the spectral skin model per texel;
+* :mod:`.perfusion` -- the learned perfusion map baked from views of the scan;
+* :mod:`.render` -- rendering a bundle to a pulsing EXR sequence and a preview video;
+* :mod:`skinrender.cli.avatar` -- the ``validate-asset``, ``make-bundle``, ``avatar-maps``,
+  ``bake-perfusion`` and ``render-avatar`` subcommands.
 
 Numpy/trimesh only at import; Mitsuba is imported by :func:`.mesh.to_mitsuba_mesh` when called.
 """

@@ -1,7 +1,7 @@
 """Skin mask and chromophore (melanin, blood) maps from a scan's sRGB texture (numpy only).
 
-Skin mask (:func:`skin_mask`)
------------------------------
+Skin mask (:func:`texture_skin_mask`)
+-------------------------------------
 Per texel of the sRGB texture ``c`` (8-bit scale for the YCbCr rule, CIELAB for the statistics):
 
 1. **Skin locus rule** in ITU-R BT.601 YCbCr (full range, ``Cb = 128 - 0.168736 R' - 0.331264 G' + 0.5 B'``,
@@ -59,11 +59,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skinrender.colorimetry import BT709_LUMA
+from skinrender.colorimetry import BT709_LUMA, decode_srgb
 from skinrender.errors import SkinrenderError
+from skinrender.io.images import check_rgb_image
+from skinrender.avatar.texture import nearest_fill
 
 __all__ = ["SKIN_CB_RANGE", "SKIN_CR_RANGE", "MIN_SKIN_LIGHTNESS", "CHI2_2DOF_99", "srgb_to_ycbcr",
-           "linear_srgb_to_lab", "skin_mask", "ColourTable", "model_colour_table", "fit_chromophores",
+           "linear_srgb_to_lab", "texture_skin_mask", "ColourTable", "model_colour_table", "fit_chromophores",
            "chromophore_maps", "avatar_maps", "resize_texture"]
 
 #: Chai & Ngan (1999), IEEE TCSVT 9(4) 551-564: skin-colour map in Cb and Cr (8-bit YCbCr).
@@ -78,18 +80,9 @@ _D65_XY = np.array([0.3127, 0.3290])  # IEC 61966-2-1 sRGB white (CIE 015:2018 D
 
 
 def _as_float_rgb(texture) -> np.ndarray:
-    a = np.asarray(texture)
-    if a.ndim != 3 or a.shape[2] not in (3, 4):
-        raise SkinrenderError(f"the texture must be an H x W x 3 (or x 4) colour image, got shape {a.shape}")
-    a = a[..., :3]
-    if a.dtype == np.uint8:
-        return a.astype(np.float64) / 255.0
-    if a.dtype == np.uint16:
-        return a.astype(np.float64) / 65535.0
-    a = a.astype(np.float64)
-    if not np.all(np.isfinite(a)) or a.min() < 0 or a.max() > 1:
-        raise SkinrenderError("a float texture must hold sRGB-encoded values in [0, 1]")
-    return a
+    """A texture array as float64 sRGB-encoded values in [0, 1], alpha dropped, uint8 / 255 and uint16 / 65535
+    (:func:`skinrender.io.images.check_rgb_image`, the package's one RGB check)."""
+    return check_rgb_image(texture, "the texture", integers=True, drop_alpha=True, dtype=np.float64)
 
 
 def resize_texture(texture, scale: float) -> np.ndarray:
@@ -157,8 +150,11 @@ def _drop_small_objects(mask: np.ndarray, min_area: int) -> np.ndarray:
     return keep[lab]
 
 
-def skin_mask(texture, coverage: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
-    """Soft skin mask (H, W) float32 in [0, 1] of an sRGB texture (steps in the module docstring).
+def texture_skin_mask(texture, coverage: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+    """Soft skin mask (H, W) float32 in [0, 1] of a scan's sRGB texture (steps in the module docstring).
+
+    Not the photo pipeline's :func:`skinrender.post.masks.skin_mask` (the paper's adaptive segmentation of
+    one face picture): this one works on a UV texture atlas without a face detection.
 
     ``coverage``: optional (H, W) bool, texels the mesh's UV layout uses; texels outside it are not
     skin and do not enter the cluster statistics.  ``info`` holds the fitted cluster and fractions.
@@ -168,7 +164,7 @@ def skin_mask(texture, coverage: np.ndarray | None = None) -> tuple[np.ndarray, 
     rgb = _as_float_rgb(texture)
     h, w = rgb.shape[:2]
     ycc = srgb_to_ycbcr(rgb)
-    lab = linear_srgb_to_lab(_decode(rgb))
+    lab = linear_srgb_to_lab(decode_srgb(rgb))
     rule = ((ycc[..., 1] >= SKIN_CB_RANGE[0]) & (ycc[..., 1] <= SKIN_CB_RANGE[1])
             & (ycc[..., 2] >= SKIN_CR_RANGE[0]) & (ycc[..., 2] <= SKIN_CR_RANGE[1])
             & (lab[..., 0] >= MIN_SKIN_LIGHTNESS))
@@ -207,12 +203,6 @@ def skin_mask(texture, coverage: np.ndarray | None = None) -> tuple[np.ndarray, 
             "cluster_mean_ab": mu.round(3).tolist(), "cluster_std_ab": np.sqrt(np.diag(cov)).round(3).tolist(),
             "radius_px": r, "rule_fraction": n_rule / (h * w), "skin_fraction": float(m.mean())}
     return soft, info
-
-
-def _decode(rgb01):
-    from skinrender.colorimetry import decode_srgb
-
-    return decode_srgb(rgb01)
 
 
 @dataclass
@@ -360,15 +350,6 @@ def fit_chromophores(texel_linear: np.ndarray, table: ColourTable, *, scale_rgb=
             "fraction_at_table_bound": float(at_bound.mean())}
 
 
-def _nearest_fill(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    from scipy import ndimage
-
-    if valid.all():
-        return values
-    _, (ii, jj) = ndimage.distance_transform_edt(~valid, return_indices=True)
-    return values[ii, jj]
-
-
 def _masked_blur(values: np.ndarray, weight: np.ndarray, sigma: float) -> np.ndarray:
     """Normalised convolution ``G*(w v) / G*w`` (Knutsson & Westin 1993, "Normalized and differential
     convolution", CVPR): a Gaussian blur of ``v`` over the texels with weight ``w`` that fills the rest."""
@@ -399,12 +380,12 @@ def chromophore_maps(texture, lut, *, illuminant: str = "D65", coverage: np.ndar
     """
     t0 = time.perf_counter()
     rgb = _as_float_rgb(texture)
-    mask, minfo = skin_mask(rgb, coverage)
+    mask, minfo = texture_skin_mask(rgb, coverage)
     t_mask = time.perf_counter() - t0
     table = model_colour_table(lut, illuminant, so2)
     sel = mask >= mask_threshold
     H, W = mask.shape
-    lin = _decode(rgb)
+    lin = decode_srgb(rgb)
     t_skin = lin[sel]
     lum = np.asarray(BT709_LUMA)
     log_S = np.zeros((H, W))
@@ -429,7 +410,7 @@ def chromophore_maps(texture, lut, *, illuminant: str = "D65", coverage: np.ndar
                                        method="CIE 2000"))
     mel = np.zeros((H, W)); bl = np.zeros((H, W)); de = np.full((H, W), np.nan)
     mel[sel], bl[sel], de[sel] = fit["melanin"], fit["blood"], de_all
-    mel, bl = _nearest_fill(mel, sel), _nearest_fill(bl, sel)
+    mel, bl = nearest_fill(mel, sel), nearest_fill(bl, sel)
     maps = {"skin_mask": mask, "melanin": mel.astype(np.float32), "blood": bl.astype(np.float32),
             "shading": S.astype(np.float32), "fit_delta_e": de.astype(np.float32)}
     info = {"skin_mask": minfo, "illuminant": illuminant, "so2": table.so2, "lut_hash": table.lut_hash,
@@ -445,10 +426,10 @@ def chromophore_maps(texture, lut, *, illuminant: str = "D65", coverage: np.ndar
     return maps, info
 
 
-#: Bundle map name -> (EXR file suffix, quantity description).
-_MAP_FILES = {"skin_mask": ("skin_mask", "skin mask, 1 = skin"),
-              "melanin": ("melanin", "epidermal melanin volume fraction"),
-              "blood": ("blood", "dermal blood volume fraction")}
+#: Bundle map name -> quantity description (the EXR header's ``quantity``).
+_MAP_QUANTITIES = {"skin_mask": "skin mask, 1 = skin",
+                   "melanin": "epidermal melanin volume fraction",
+                   "blood": "dermal blood volume fraction"}
 
 
 def avatar_maps(bundle_path: str | os.PathLike, *, illuminant: str | None = None, overwrite: bool = False,
@@ -457,15 +438,13 @@ def avatar_maps(bundle_path: str | os.PathLike, *, illuminant: str | None = None
 
     Files ``<bundle stem>.<name>.exr`` (one channel ``Y``) for ``skin_mask``, ``melanin`` and ``blood``;
     the bundle JSON is rewritten atomically after all maps are written, with the fit summary under
-    ``provenance.avatar_maps``.  ``scale``: map size relative to the texture, a power of two <= 1.
-    ``lut``: default :func:`skinrender.optics.lut.load_lut` (the full table).  ``shading``: as in
-    :func:`chromophore_maps`.  Refuses to replace
-    existing map files or map entries unless ``overwrite``.  Returns the fit summary.
+    ``provenance.avatar_maps`` (:func:`skinrender.avatar.bundle.write_bundle_maps`).  ``scale``: map size
+    relative to the texture, a power of two <= 1.  ``lut``: default :func:`skinrender.optics.lut.load_lut`
+    (the full table).  ``shading``: as in :func:`chromophore_maps`.  Refuses to replace existing map
+    files or map entries unless ``overwrite``.  Returns the fit summary.
     """
-    from skinrender.io.atomic import write_json_atomic
     from skinrender.colorimetry import illuminant_name
-    from skinrender.io.exr import write_exr
-    from skinrender.avatar.bundle import load_bundle
+    from skinrender.avatar.bundle import check_new_maps, load_bundle, write_bundle_maps
     from skinrender.avatar.mesh import rasterise_uv
 
     if not (0 < scale <= 1 and float(np.log2(scale)).is_integer()):
@@ -473,14 +452,7 @@ def avatar_maps(bundle_path: str | os.PathLike, *, illuminant: str | None = None
     bundle = load_bundle(bundle_path)
     ill = illuminant or bundle.capture_illuminant
     illuminant_name(ill)  # validates the name before any work
-    targets = {}
-    for name, (suffix, _) in _MAP_FILES.items():
-        rel = f"{bundle.path.stem}.{suffix}.exr"
-        p = bundle.folder / rel
-        if not overwrite and (p.exists() or name in bundle.data.get("maps", {})):
-            raise SkinrenderError(f"map '{name}' already exists ({p.name} or $.maps.{name}); pass --overwrite "
-                                  "to replace it")
-        targets[name] = (rel, p)
+    check_new_maps(bundle, _MAP_QUANTITIES, overwrite=overwrite)
     if lut is None:
         from skinrender.optics.lut import load_lut
 
@@ -493,13 +465,8 @@ def avatar_maps(bundle_path: str | os.PathLike, *, illuminant: str | None = None
     info["scale"] = scale
     common = {"illuminant": ill, "so2": float(info["so2"]), "lut_hash": info["lut_hash"],
               "capture_scale_rgb": json.dumps(info["capture_scale_rgb"]), "software": "skinrender.avatar.maps"}
-    for name, (rel, p) in targets.items():
-        write_exr(p, {"Y": maps[name]}, {**common, "quantity": _MAP_FILES[name][1]})
-    data = dict(bundle.data)
-    data["maps"] = {**data.get("maps", {}), **{n: {"path": rel, "channel": "Y"} for n, (rel, _) in targets.items()}}
-    prov = dict(data.get("provenance", {}))
-    prov["avatar_maps"] = {k: v for k, v in info.items()}
-    data["provenance"] = prov
-    write_json_atomic(bundle.path, data)
-    info["files"] = {n: str(p) for n, (_, p) in targets.items()}
+    files = write_bundle_maps(bundle, {n: maps[n] for n in _MAP_QUANTITIES},
+                              {n: {**common, "quantity": q} for n, q in _MAP_QUANTITIES.items()},
+                              "avatar_maps", info)
+    info["files"] = {n: str(p) for n, p in files.items()}
     return info

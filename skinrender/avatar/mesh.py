@@ -3,7 +3,7 @@
 Conventions
 -----------
 * **UV seams are kept.**  ``trimesh.load(path, process=False)`` splits an OBJ vertex wherever its
-  corners carry different ``vt`` indices (the shared scan: 6393 positions -> 6680 vertices with UVs,
+  corners carry different ``vt`` indices (the ``james`` scan: 6393 positions -> 6680 vertices with UVs,
   the same split Mitsuba's own OBJ loader makes); nothing here merges vertices again.  Topology
   checks (manifoldness) and normals use the *welded* positions instead (vertices with bit-identical
   coordinates are one point), so a seam is neither a crack in the normals nor a boundary.
@@ -14,7 +14,8 @@ Conventions
   at the *bottom* row of the texture image.  Texel ``(row, col)`` of an ``H x W`` image has its centre at
   ``u = (col + 0.5) / W``, ``v = 1 - (row + 0.5) / H`` (:func:`uv_to_pixel`).  Mitsuba's bitmap lookup
   has ``v = 0`` at the *top* row, and its OBJ loader stores ``1 - v`` (measured: Mitsuba 3.9.1 loading
-  ``../shared/assets/james_scan/james.obj`` matches ``(u, 1 - v)`` of trimesh to 2e-5), so
+  the ``james`` scan of menpo3d 0.8.6, ``menpo3d/data/james.obj``, BSD-3-Clause, Imperial College London,
+  matches ``(u, 1 - v)`` of trimesh to 2e-5), so
   :func:`to_mitsuba_mesh` writes ``(u, 1 - v)`` too.
 * **Normals**: area-weighted sums of the face normals of the welded mesh, normalised
   (``n_i = normalize(sum_f A_f n_f)`` over faces ``f`` touching position ``i``; Max 1999,
@@ -116,8 +117,17 @@ def load_trimesh(path: str | os.PathLike):
         raise SkinrenderError(f"mesh file '{p}' not found")
     try:
         obj = trimesh.load(str(p), process=False, file_type=fmt)
+    except (ImportError, UnicodeDecodeError) as exc:
+        # trimesh reads OBJ/glTF/ASCII-PLY text as UTF-8 and, for other bytes, imports an optional encoding detector
+        if fmt not in ("obj", "gltf"):
+            raise SkinrenderError(f"'{p}' is not a readable mesh: its text parts are not UTF-8; export the scan "
+                                  f"again as {fmt.upper()} or GLB") from exc
+        raise SkinrenderError(f"'{p}' is not a readable mesh: it is not UTF-8 text, as {fmt.upper()} files are; "
+                              f"export the scan again as {fmt.upper()}, PLY or GLB") from exc
     except Exception as exc:  # trimesh raises many exception types for bad files
-        raise SkinrenderError(f"could not read mesh '{p}': {exc}; check that it is a valid {fmt.upper()} file") from exc
+        why = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+        raise SkinrenderError(f"'{p}' is not a readable mesh ({why}); check that it is a valid {fmt.upper()} "
+                              "file, or export the scan again") from exc
     if isinstance(obj, trimesh.Scene):
         geoms = obj.dump(concatenate=False) if hasattr(obj, "dump") else list(obj.geometry.values())
         geoms = [g for g in geoms if isinstance(g, trimesh.Trimesh)]
@@ -258,22 +268,9 @@ def rasterise_uv(mesh: MeshData, width: int, height: int) -> tuple[np.ndarray, n
 def to_mitsuba_mesh(mesh: MeshData, name: str = "avatar", bsdf=None, variant: str | None = None):
     """A ``mi.Mesh`` with the same vertices, faces, normals and (flipped, see above) UVs.
 
-    ``bsdf``: an optional Mitsuba BSDF object to attach.  Mitsuba is imported here only, through
-    :func:`skinrender.render.backend.mitsuba` (``variant`` as there).
+    ``bsdf``: an optional Mitsuba BSDF object to attach.  Built by
+    :func:`skinrender.render.mesh.mitsuba_mesh` from this mesh's arrays (``variant`` as there).
     """
-    from skinrender.render.backend import mitsuba
+    from skinrender.render.mesh import mitsuba_mesh
 
-    mi = mitsuba(variant)
-    props = mi.Properties()
-    if bsdf is not None:
-        props["bsdf"] = bsdf
-    m = mi.Mesh(name, mesh.n_vertices, mesh.n_faces, props=props, has_vertex_normals=True,
-                has_vertex_texcoords=True)
-    params = mi.traverse(m)
-    uv_mi = np.stack([mesh.uv[:, 0], 1.0 - mesh.uv[:, 1]], -1)
-    params["vertex_positions"] = mi.Float(np.ascontiguousarray(mesh.positions_m, dtype=np.float32).ravel())
-    params["vertex_normals"] = mi.Float(np.ascontiguousarray(mesh.normals, dtype=np.float32).ravel())
-    params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(uv_mi, dtype=np.float32).ravel())
-    params["faces"] = mi.UInt32(np.ascontiguousarray(mesh.faces, dtype=np.uint32).ravel())
-    params.update()
-    return m
+    return mitsuba_mesh(mesh.positions_m, mesh.faces, mesh.normals, mesh.uv, name=name, bsdf=bsdf, variant=variant)

@@ -20,9 +20,11 @@ Pipeline (:func:`bake_perfusion`), for an ``H x W`` map (the skin mask's size, e
 3. **Learned mask per view**: ``m_v(x, y) = learned_mask(image_v, skin_gate=False)`` (values in [0, 1];
    :data:`VIEW_MASK_DEFAULTS`).  The photo pipeline's image-space skin gate is switched off: it keeps the modal
    colour +- 1.4 std of one picture, and on the scan's views (whose texture holds the capture's one-sided
-   lighting) it kept only the lit cheek (measured on ``../shared/assets/james_scan``: the gated frontal mask
-   covered one cheek, the +40 degree one a sliver); skin is gated in UV space instead, by the texture-wide
-   skin mask (step 6).  A view where no face is detected is skipped and recorded in ``info["views"]``.
+   lighting) it kept only the lit cheek (measured on the ``james`` scan of menpo3d 0.8.6,
+   ``menpo3d/data/james.obj``, BSD-3-Clause, Imperial College London: the gated frontal mask covered one
+   cheek, the +40 degree one a sliver); skin is gated in UV space instead, by the texture-wide skin mask
+   (:func:`skinrender.avatar.maps.texture_skin_mask`, step 6).  A view where no face is detected is skipped
+   and recorded in ``info["views"]``.
 4. **Back to UV.**  Each texel point is projected into view ``v`` (``x = f (P - o) . r / ((P - o) . w)``
    etc., the same pinhole as the rays), ``m_v`` is sampled bilinearly there, and the texel counts as seen when
    it lies inside the image, faces the camera and the ray from the camera towards ``P`` first hits the surface
@@ -63,6 +65,8 @@ from pathlib import Path
 import numpy as np
 
 from skinrender.errors import SkinrenderError
+from skinrender.avatar.texture import nearest_fill, sample_bilinear
+from skinrender.render.raycast import MeshRayCaster
 
 __all__ = ["DEFAULT_VIEWS_DEG", "DEFAULT_VIEW_RESOLUTION", "AMBIENT", "FACE_FILL", "VISIBILITY_TOLERANCE_M",
            "W_FULL", "VIEW_MASK_DEFAULTS", "PinholeView", "look_at", "texel_points", "face_frame", "orbit_view", "RayCaster", "render_view",
@@ -202,44 +206,12 @@ def project(view: PinholeView, P: np.ndarray):
     return col, row, z
 
 
-class RayCaster:
-    """Mitsuba ray casts against the avatar mesh (any variant; no BSDF involved)."""
+class RayCaster(MeshRayCaster):
+    """Mitsuba ray casts against the avatar mesh (any variant; no BSDF involved):
+    :class:`skinrender.render.raycast.MeshRayCaster` on the arrays of a :class:`~skinrender.avatar.mesh.MeshData`."""
 
     def __init__(self, mesh, variant: str | None = None):
-        from skinrender.render.backend import mitsuba
-        from skinrender.avatar.mesh import to_mitsuba_mesh
-
-        self.mi = mi = mitsuba(variant)
-        self.scene = mi.load_dict({"type": "scene", "avatar": to_mitsuba_mesh(mesh, "avatar", variant=variant)})
-
-    def cast(self, origins: np.ndarray, directions: np.ndarray, tmax: np.ndarray | None = None) -> dict:
-        """First hits of rays (N, 3): ``valid``, ``t`` (m), ``uv`` (Mitsuba's (u, 1 - v)), ``n`` (shading normal)."""
-        mi = self.mi
-        import drjit as dr
-
-        o = np.ascontiguousarray(np.broadcast_to(origins, directions.shape), np.float32)
-        d = np.ascontiguousarray(directions, np.float32)
-        ray = mi.Ray3f(mi.Point3f(o[:, 0], o[:, 1], o[:, 2]), mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]))
-        if tmax is not None:
-            ray.maxt = mi.Float(np.ascontiguousarray(tmax, np.float32))
-        si = self.scene.ray_intersect(ray)
-        valid = np.array(si.is_valid(), bool)
-        out = {"valid": valid, "t": np.where(valid, np.array(si.t, np.float64), np.inf),
-               "uv": np.stack([np.array(si.uv.x), np.array(si.uv.y)], -1).astype(np.float64),
-               "n": np.stack([np.array(si.sh_frame.n.x), np.array(si.sh_frame.n.y),
-                              np.array(si.sh_frame.n.z)], -1).astype(np.float64)}
-        dr.eval()
-        return out
-
-
-def _bilinear(img: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:
-    """Bilinear samples of an (H, W) or (H, W, C) image at continuous pixel coordinates (edge-clamped)."""
-    from scipy.ndimage import map_coordinates
-
-    coords = np.stack([np.clip(row, 0, img.shape[0] - 1), np.clip(col, 0, img.shape[1] - 1)])
-    if img.ndim == 2:
-        return map_coordinates(img, coords, order=1, mode="nearest")
-    return np.stack([map_coordinates(img[..., c], coords, order=1, mode="nearest") for c in range(img.shape[2])], -1)
+        super().__init__(mesh.positions_m, mesh.faces, mesh.normals, mesh.uv, name="avatar", variant=variant)
 
 
 def render_view(caster: RayCaster, view: PinholeView, texture01: np.ndarray) -> dict:
@@ -251,7 +223,7 @@ def render_view(caster: RayCaster, view: PinholeView, texture01: np.ndarray) -> 
     th, tw = texture01.shape[:2]
     col = h["uv"][:, 0] * tw - 0.5
     row = h["uv"][:, 1] * th - 0.5
-    albedo = _bilinear(texture01, np.mod(col + 0.5, tw) - 0.5, np.mod(row + 0.5, th) - 0.5)
+    albedo = sample_bilinear(texture01, np.mod(col + 0.5, tw) - 0.5, np.mod(row + 0.5, th) - 0.5)
     _, _, up, fwd = view.arrays
     light = -fwd + math.tan(math.radians(20.0)) * up        # towards a light 20 degrees above the camera
     light /= np.linalg.norm(light)
@@ -291,21 +263,11 @@ def carry_back(caster: RayCaster, view: PinholeView, mask: np.ndarray, covered: 
     v = np.zeros(p.shape[0])
     win = np.zeros(p.shape[0])
     if vis.any():
-        v[vis] = _bilinear(mask.astype(np.float64), col[vis], row[vis])
-        win[vis] = 1.0 if window is None else _bilinear(window.astype(np.float64), col[vis], row[vis])
+        v[vis] = sample_bilinear(mask.astype(np.float64), col[vis], row[vis])
+        win[vis] = 1.0 if window is None else sample_bilinear(window.astype(np.float64), col[vis], row[vis])
     value[covered] = v
     weight[covered] = np.where(vis, cos * win, 0.0)
     return value, weight
-
-
-def _nearest_fill(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Each invalid texel takes the value of the nearest valid one (Euclidean distance transform)."""
-    from scipy.ndimage import distance_transform_edt
-
-    if valid.all() or not valid.any():
-        return values
-    _, (ii, jj) = distance_transform_edt(~valid, return_indices=True)
-    return values[ii, jj]
 
 
 def blend_views(values: list[np.ndarray], weights: list[np.ndarray], skin: np.ndarray,
@@ -324,7 +286,7 @@ def blend_views(values: list[np.ndarray], weights: list[np.ndarray], skin: np.nd
     alpha = np.clip(wsum / W_FULL, 0.0, 1.0)
     perf = skin * np.clip(alpha * L + (1 - alpha) * mean_L, 0.0, 1.0)
     perf = np.where(covered, perf, 0.0)
-    perf = _nearest_fill(perf, covered)
+    perf = nearest_fill(perf, covered)
     skin_cov = covered & (skin > 0.5)
     info = {"mean_perfusion_seen_skin": mean_L,
             "fraction_skin_texels_seen": float(np.mean(seen[skin_cov])) if skin_cov.any() else 0.0,
@@ -341,78 +303,71 @@ def baseline_perfusion(skin: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------- the bake
 
-def _map_scale(bundle, tex_shape) -> tuple[int, int]:
-    skin = bundle.load_map("skin_mask")
-    if skin is not None:
-        return skin.shape
-    return max(1, round(tex_shape[0] / 4)), max(1, round(tex_shape[1] / 4))
-
-
-def bake_perfusion(bundle, *, views=DEFAULT_VIEWS_DEG, resolution: int = DEFAULT_VIEW_RESOLUTION,
-                   overwrite: bool = False, map_size: tuple[int, int] | None = None, figure: bool = True,
-                   variant: str | None = None, mask_kwargs: dict | None = None) -> tuple[np.ndarray, dict]:
-    """Bake the learned perfusion map of a bundle (module docstring); returns ``(uv_map, info)``.
-
-    ``bundle``: a bundle path or a loaded :class:`~skinrender.avatar.bundle.Bundle`.  ``views``: yaw angles in
-    degrees.  ``resolution``: side of the square view images in pixels.  ``map_size``: ``(H, W)`` of the map
-    (default: the skin mask's, else a quarter of the texture's sides).  Without a skin mask in the bundle one is
-    computed from the texture (:func:`skinrender.avatar.maps.skin_mask`).  Writes ``<stem>.perfusion.exr`` and,
-    with ``figure``, ``<stem>.perfusion.png`` next to the bundle and references the map from it; refuses to
-    replace an existing perfusion map unless ``overwrite``.
-    """
-    from skinrender.io.atomic import write_json_atomic
-    from skinrender.post.masks import _box_feather, learned_mask
-    from skinrender.io.exr import write_exr
-    from skinrender.avatar.bundle import Bundle, load_bundle
-    from skinrender.avatar.maps import resize_texture, skin_mask
-
-    t0 = time.perf_counter()
-    bundle = bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
+def _checked_view_settings(views, resolution) -> tuple[tuple[float, ...], int]:
+    """``(views, resolution)`` as floats and an int; raises unless every yaw lies strictly between -90 and
+    90 degrees and the view side is 64..2048 pixels (the face detector needs at least 64)."""
     views = tuple(float(v) for v in views)
     if not views or any(not (math.isfinite(v) and -90 < v < 90) for v in views):
         raise SkinrenderError(f"views must be yaw angles strictly between -90 and 90 degrees, got {views}")
     resolution = int(resolution)
     if not 64 <= resolution <= 2048:
         raise SkinrenderError(f"resolution must be 64..2048 pixels (the face detector needs >= 64), got {resolution}")
-    rel = f"{bundle.path.stem}.perfusion.exr"
-    out_p = bundle.folder / rel
-    png_p = bundle.folder / f"{bundle.path.stem}.perfusion.png"
-    if not overwrite and (out_p.exists() or "perfusion" in bundle.data.get("maps", {})):
-        raise SkinrenderError(f"a perfusion map already exists ({out_p.name} or $.maps.perfusion); pass --overwrite "
-                              "to replace it")
-    texture = bundle.load_texture()
-    tex01 = resize_texture(texture, 1.0)                      # float64 sRGB-encoded in [0, 1]
-    H, W = map_size or _map_scale(bundle, tex01.shape[:2])
+    return views, resolution
+
+
+def _bake_skin_mask(bundle, tex01: np.ndarray, map_size: tuple[int, int] | None) -> tuple[np.ndarray, str]:
+    """The skin mask ``s`` of the bake, float64 ``(H, W)`` in [0, 1], and where it came from.
+
+    ``(H, W)``: ``map_size``, else the bundle skin mask's size, else a quarter of the texture's sides
+    (rounded, at least 1).  The bundle's mask is resized to it when needed (OpenCV ``INTER_AREA`` when
+    shrinking, ``INTER_LINEAR`` otherwise); without one it is computed from the texture ``tex01``
+    (sRGB-encoded in [0, 1]) at that size with :func:`skinrender.avatar.maps.texture_skin_mask`.
+    """
+    from skinrender.avatar.maps import resize_texture, texture_skin_mask
+
     skin = bundle.load_map("skin_mask")
-    skin_source = "bundle skin_mask"
-    if skin is None or skin.shape != (H, W):
+    if map_size:
+        H, W = map_size
+    elif skin is not None:
+        H, W = skin.shape
+    else:
+        H, W = max(1, round(tex01.shape[0] / 4)), max(1, round(tex01.shape[1] / 4))
+    source = "bundle skin_mask"
+    if skin is None:
+        skin, _ = texture_skin_mask(resize_texture(tex01, W / tex01.shape[1]) if W != tex01.shape[1] else tex01)
+        source = "computed from the texture (skinrender.avatar.maps.texture_skin_mask)"
+    elif skin.shape != (H, W):
         import cv2
 
-        if skin is not None:
-            skin = cv2.resize(skin, (W, H), interpolation=cv2.INTER_AREA if W < skin.shape[1] else cv2.INTER_LINEAR)
-        else:
-            skin, _ = skin_mask(resize_texture(texture, W / tex01.shape[1]) if W != tex01.shape[1] else tex01)
-            skin_source = "computed from the texture (skinrender.avatar.maps.skin_mask)"
-    skin = np.clip(np.asarray(skin, np.float64), 0, 1)
-    mesh = bundle.load_mesh()
-    covered, P, N, _ = texel_points(mesh, W, H)
-    centre, radius = face_frame(mesh, P[covered & (skin > 0.5)])
-    t_geom = time.perf_counter() - t0
-    caster = RayCaster(mesh, variant)
+        skin = cv2.resize(skin, (W, H), interpolation=cv2.INTER_AREA if W < skin.shape[1] else cv2.INTER_LINEAR)
+    return np.clip(np.asarray(skin, np.float64), 0, 1), source
+
+
+def _learned_views(caster: RayCaster, views, frame, resolution: int, tex01: np.ndarray, texels,
+                   mask_kwargs: dict) -> tuple[list, list, list, list]:
+    """Steps 2-4 of the module docstring for each yaw of ``views``: render, learned mask, carry back to UV.
+
+    ``frame``: the face's ``(centre, radius_m)``; ``texels``: ``(covered, P, N)`` of :func:`texel_points`.
+    Returns ``(values, weights, view_info, pictures)``: per view with a detected face the
+    :func:`carry_back` arrays and ``(yaw, image, mask)``; ``view_info`` has one entry per view, a
+    skipped one (no face) with the reason under ``"skipped"``.
+    """
+    from skinrender.post.masks import box_feather, learned_mask
+
     values, weights, view_info, pictures = [], [], [], []
     for yaw in views:
-        view = orbit_view(centre, radius, yaw, width=resolution)
+        view = orbit_view(*frame, yaw, width=resolution)
         rv = render_view(caster, view, tex01.astype(np.float32))
         entry = {"yaw_deg": yaw, "origin_m": [round(float(x), 5) for x in view.origin]}
         try:
-            m, minfo = learned_mask(rv["image"], **{**VIEW_MASK_DEFAULTS, **(mask_kwargs or {})})
+            m, minfo = learned_mask(rv["image"], **mask_kwargs)
         except SkinrenderError as exc:
             entry["skipped"] = str(exc).splitlines()[0]
             view_info.append(entry)
             continue
-        # the crop-box window learned_mask applied (skinrender.post.masks._box_feather, one definition)
-        window = _box_feather(tuple(minfo["crop_box_xyxy"]), m.shape, float(minfo["box_feather"]))
-        v, w = carry_back(caster, view, m, covered, P, N, window)
+        # the crop-box window learned_mask applied (skinrender.post.masks.box_feather, one definition)
+        window = box_feather(tuple(minfo["crop_box_xyxy"]), m.shape, float(minfo["box_feather"]))
+        v, w = carry_back(caster, view, m, *texels, window)
         values.append(v)
         weights.append(w)
         entry.update({"face_score": minfo.get("face", {}).get("score"),
@@ -423,8 +378,42 @@ def bake_perfusion(bundle, *, views=DEFAULT_VIEWS_DEG, resolution: int = DEFAULT
         raise SkinrenderError("no baking view found a face (learned_mask failed on every view: "
                               + "; ".join(e.get("skipped", "") for e in view_info) +
                               "); check that the face looks along +Z and that the texture shows a face")
+    return values, weights, view_info, pictures
+
+
+def bake_perfusion(bundle, *, views=DEFAULT_VIEWS_DEG, resolution: int = DEFAULT_VIEW_RESOLUTION,
+                   overwrite: bool = False, map_size: tuple[int, int] | None = None, figure: bool = True,
+                   variant: str | None = None, mask_kwargs: dict | None = None) -> tuple[np.ndarray, dict]:
+    """Bake the learned perfusion map of a bundle (module docstring); returns ``(uv_map, info)``.
+
+    ``bundle``: a bundle path or a loaded :class:`~skinrender.avatar.bundle.Bundle`.  ``views``: yaw angles in
+    degrees.  ``resolution``: side of the square view images in pixels.  ``map_size``: ``(H, W)`` of the map
+    (default: the skin mask's, else a quarter of the texture's sides).  Without a skin mask in the bundle one is
+    computed from the texture (:func:`skinrender.avatar.maps.texture_skin_mask`).  Writes ``<stem>.perfusion.exr``
+    (:func:`skinrender.avatar.bundle.write_bundle_maps`) and, with ``figure``, ``<stem>.perfusion.png`` next to
+    the bundle and references the map from it; refuses to replace an existing perfusion map unless ``overwrite``.
+    """
+    from skinrender.avatar.bundle import Bundle, check_new_maps, load_bundle, write_bundle_maps
+    from skinrender.avatar.maps import resize_texture
+
+    t0 = time.perf_counter()
+    bundle = bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
+    views, resolution = _checked_view_settings(views, resolution)
+    out_p = check_new_maps(bundle, ("perfusion",), overwrite=overwrite)["perfusion"]
+    png_p = bundle.folder / f"{bundle.path.stem}.perfusion.png"
+    tex01 = resize_texture(bundle.load_texture(), 1.0)        # float64 sRGB-encoded in [0, 1]
+    skin, skin_source = _bake_skin_mask(bundle, tex01, map_size)
+    H, W = skin.shape
+    mesh = bundle.load_mesh()
+    covered, P, N, _ = texel_points(mesh, W, H)
+    centre, radius = face_frame(mesh, P[covered & (skin > 0.5)])
+    t_geom = time.perf_counter() - t0
+    caster = RayCaster(mesh, variant)
+    mask_kwargs = {**VIEW_MASK_DEFAULTS, **(mask_kwargs or {})}
+    values, weights, view_info, pictures = _learned_views(caster, views, (centre, radius), resolution, tex01,
+                                                          (covered, P, N), mask_kwargs)
     perf, binfo = blend_views(values, weights, skin, covered)
-    info = {"mask_kwargs": {**VIEW_MASK_DEFAULTS, **(mask_kwargs or {})},
+    info = {"mask_kwargs": mask_kwargs,
             "method": "learned TS-CAN attention (skinrender.post.masks.learned_mask) on rasterised views, "
                       "carried back to UV with cos-weighted visibility",
             "views": view_info, "view_resolution_px": resolution, "view_fov_deg": VIEW_FOV_DEG,
@@ -433,18 +422,15 @@ def bake_perfusion(bundle, *, views=DEFAULT_VIEWS_DEG, resolution: int = DEFAULT
             "correlation_with_skin_mask": float(np.corrcoef(perf[covered], skin[covered])[0, 1])
             if covered.sum() > 2 and np.std(perf[covered]) > 0 and np.std(skin[covered]) > 0 else None,
             "seconds_geometry": round(t_geom, 3)}
-    write_exr(out_p, {"Y": perf}, {"quantity": "perfusion weight of the pulsatile blood change, 0..1",
-                                   "software": "skinrender.avatar.perfusion",
-                                   "views_deg": json.dumps(list(views))})
     if figure:
         front = orbit_view(centre, radius, 0.0, width=resolution)
         perfusion_figure(png_p, pictures, perf, tex01, render_view(caster, front, tex01.astype(np.float32)))
         info["figure"] = png_p.name
     info["seconds_total"] = round(time.perf_counter() - t0, 3)
-    data = json.loads(bundle.path.read_text(encoding="utf-8"))
-    data["maps"] = {**data.get("maps", {}), "perfusion": {"path": rel, "channel": "Y"}}
-    data["provenance"] = {**data.get("provenance", {}), "perfusion": info}
-    write_json_atomic(bundle.path, data)
+    write_bundle_maps(bundle, {"perfusion": perf},
+                      {"perfusion": {"quantity": "perfusion weight of the pulsatile blood change, 0..1",
+                                     "software": "skinrender.avatar.perfusion", "views_deg": json.dumps(list(views))}},
+                      "perfusion", info)
     info["file"] = str(out_p)
     return perf, info
 
@@ -483,7 +469,7 @@ def perfusion_figure(path: str | os.PathLike, pictures, perf: np.ndarray, textur
     ax = fig.add_subplot(gs[1, half:])
     uv = front["uv"]
     col, row = uv[..., 0] * W - 0.5, uv[..., 1] * H - 0.5
-    on_face = _bilinear(perf.astype(np.float64), col, row) * front["hit"]
+    on_face = sample_bilinear(perf.astype(np.float64), col, row) * front["hit"]
     ax.imshow(front["image"])
     ax.imshow(np.ma.masked_where(~front["hit"], on_face), cmap="inferno", alpha=0.6, vmin=0, vmax=1)
     ax.set_title("front view with the baked map", fontsize=9)

@@ -1,13 +1,16 @@
 """The one place that imports Mitsuba and Dr.Jit, and picks a variant.
 
 Mitsuba's LLVM variants JIT-compile kernels through the system libLLVM.  On
-Debian 12 the default libLLVM 15 crashes Dr.Jit 1.5 (``LLVM ERROR: Cannot
-select: ... fminimum``, see ``../shared/DESIGN-NOTES.md``); Debian's
-``libllvm19`` works.  :func:`find_libllvm` locates a working one and exports
-``DRJIT_LIBLLVM_PATH`` *before* Dr.Jit initialises its LLVM backend.
+Debian 12 the default libLLVM 15 crashes Dr.Jit 1.5.0 when it compiles its
+first kernel (measured: ``LLVM ERROR: Cannot select: ... fminimum``, LLVM 15's
+instruction selection fails on a floating-point minimum); Debian's
+``libllvm19`` works.  :func:`find_libllvm` locates a working one and
+exports ``DRJIT_LIBLLVM_PATH`` *before* Dr.Jit initialises its LLVM backend.
 
 Nothing here runs at import time: call :func:`mitsuba` (or
-:func:`set_variant`) to get the module with a variant set.
+:func:`set_variant`) to get the module with a variant set;
+:func:`active_mitsuba` returns it without choosing one (for modules that are
+imported only after the variant is set, e.g. :mod:`skinrender.render.skin_plugin`).
 """
 
 from __future__ import annotations
@@ -20,10 +23,11 @@ from pathlib import Path
 
 from skinrender.errors import SkinrenderError
 
-__all__ = ["find_libllvm", "choose_variant", "set_variant", "mitsuba", "MIN_LLVM_MAJOR", "VARIANTS"]
+__all__ = ["find_libllvm", "choose_variant", "set_variant", "mitsuba", "active_mitsuba", "current_variant",
+           "MIN_LLVM_MAJOR", "VARIANTS"]
 
-#: Oldest libLLVM major version known to work with drjit 1.5 on this machine kind
-#: (15 crashes, 19 measured to work; see ../shared/DESIGN-NOTES.md).
+#: Oldest libLLVM major version accepted for drjit 1.5 (measured on Debian 12, x86-64: 15 crashes while
+#: compiling the first kernel, 19 works; 16-18 are accepted untested).
 MIN_LLVM_MAJOR = 16
 
 #: Variants skinrender renders with, in order of preference per device.
@@ -112,4 +116,17 @@ def mitsuba(requested: str | None = None):
 
 
 def current_variant() -> str | None:
+    """The variant :func:`set_variant` chose last, or None before the first call."""
     return _current
+
+
+def active_mitsuba():
+    """The Mitsuba module with the variant :func:`set_variant` already chose; never chooses one.
+
+    Raises :class:`SkinrenderError` when no variant has been set yet.
+    """
+    if _current is None:
+        raise SkinrenderError("no Mitsuba variant is set yet: call skinrender.render.backend.set_variant() first")
+    import mitsuba as mi
+
+    return mi

@@ -8,7 +8,7 @@ fails in forward mode under ``*_spectral`` variants::
     'mitsuba.Spectrum' to 'drjit.llvm.ad.Array4f'
 
 because ``dr.forward_to(Lo)`` returns the plain Dr.Jit array type rather than
-``mi.Spectrum`` (measured on this machine kind, see ``../shared/DESIGN-NOTES.md``).
+``mi.Spectrum`` (measured with mitsuba 3.9.1 and drjit 1.5.0, ``llvm_ad_spectral``).
 :func:`register_integrators` registers ``prb_fwd``: the stock PRB integrator
 with that one term wrapped as ``mi.Spectrum(dr.forward_to(Lo))``; everything
 else, including the primal estimator, is Mitsuba's code unchanged, so a primal
@@ -39,7 +39,7 @@ import numpy as np
 from skinrender.errors import SkinrenderError
 from skinrender.render.backend import mitsuba
 
-__all__ = ["register_integrators", "render_pulse_derivative", "make_integrator", "PRB_FWD"]
+__all__ = ["register_integrators", "render_pulse_derivative", "make_integrator", "set_opaque", "PRB_FWD"]
 
 #: Name under which :func:`register_integrators` registers the derived integrator.
 PRB_FWD = "prb_fwd"
@@ -103,8 +103,9 @@ def make_integrator(max_depth: int = 8, rr_depth: int | None = None):
 
     ``rr_depth`` defaults to ``max_depth + 1`` so Russian roulette never
     fires: its survival probability depends on the path throughput, i.e. on
-    the albedo, which would make same-seed renders at different pulse values
-    take different paths (``../shared/DESIGN-NOTES.md``).
+    the albedo (Mitsuba's ``prb``: ``q = min(max(throughput) * eta^2, 0.95)``
+    from depth ``rr_depth`` on), which would make same-seed renders at
+    different pulse values take different paths.
     """
     mi = mitsuba()
     register_integrators()
@@ -155,7 +156,7 @@ def render_pulse_derivative(scene, params, keys: Sequence, spp: int, seed: int, 
     if missing:
         raise SkinrenderError(f"scene parameters {missing} not found; available: {sorted(params.keys())[:20]} ...")
     for key, base, slope in drive:
-        _set_opaque(mi, dr, params, key, base + slope * pulse)
+        set_opaque(mi, dr, params, key, base + slope * pulse)
     params.update()
     image = integrator.render(scene, sensor=sensor, seed=seed, spp=spp)
     I0 = np.array(image, dtype=np.float32)
@@ -173,8 +174,13 @@ def render_pulse_derivative(scene, params, keys: Sequence, spp: int, seed: int, 
     return I0, G
 
 
-def _set_opaque(mi, dr, params, key: str, value: float) -> None:
-    """``params[key] = value`` keeping the parameter's type, as an opaque (non-literal) JIT variable."""
+def set_opaque(mi, dr, params, key: str, value: float) -> None:
+    """``params[key] = value`` keeping the parameter's type, as an opaque (non-literal) JIT variable.
+
+    An opaque value is a kernel input rather than a constant compiled into the kernel, so a new value
+    replays the cached kernel instead of compiling a new one.  A plain Python number becomes ``mi.Float``.
+    The caller runs ``params.update()``.
+    """
     current = params[key]
     new = type(current)(value) if not isinstance(current, (int, float)) else mi.Float(value)
     dr.make_opaque(new)

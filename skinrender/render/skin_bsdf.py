@@ -5,6 +5,12 @@ The plugin is registered only by an explicit call to :func:`register_skin_bsdf`
 Mitsuba).  After registration it is usable from scene XML
 (``<bsdf type="skin" id="face">``) and from ``mi.load_dict({"type": "skin", ...})``.
 
+This module is numpy only: the model's constants, the LUT as the kernel reads it
+(:class:`PackedLUT`), the Fresnel terms and the per-frame spectrum tables, each the
+numpy twin of a kernel expression.  The ``mi.BSDF`` subclass itself is
+:class:`skinrender.render.skin_plugin.SkinBSDF`, imported by :func:`register_skin_bsdf`
+once the Mitsuba variant is chosen.
+
 Model
 -----
 With ``F(mu)`` the unpolarised Fresnel reflectance of the air/skin interface
@@ -90,8 +96,10 @@ Units of the Mitsuba properties (Mitsuba property names have no unit suffix):
 volume fraction [0-1]; ``so2`` haemoglobin oxygen saturation of the baseline
 blood [0-1]; ``perfusion`` unitless weight [0-1] of the pulsatile change;
 ``roughness`` GGX alpha (unitless); ``eta`` relative refractive index;
-``pulse`` unitless; ``amplitude`` relative blood change per unit pulse;
-``so2_arterial`` [0-1]; ``specular`` unitless weight of the interface
+``pulse`` unitless; ``amplitude`` relative blood change per unit pulse, in
+[0, ``MAX_AMPLITUDE``], default ``DEFAULT_AMPLITUDE`` (both and the check from
+:mod:`skinrender.physio.blood`); ``so2_arterial`` [0-1], default
+``DEFAULT_SO2_ARTERIAL``; ``specular`` unitless weight of the interface
 reflectance (1 physical, 0 disables the interface); ``lut_mode`` "fast" or
 "exact"; ``lut_file`` path of a LUT file (else the default LUT of
 :func:`register_skin_bsdf`).  Textures: a float or a
@@ -112,7 +120,6 @@ from typing import Any
 import numpy as np
 
 from skinrender.errors import SkinrenderError
-from skinrender.physio.blood import DEFAULT_AMPLITUDE, DEFAULT_SO2_ARTERIAL, K_MIN, effective_blood_so2
 from skinrender.optics import layers as _layers
 
 __all__ = [
@@ -126,6 +133,8 @@ __all__ = [
     "pack_lut",
     "PackedLUT",
     "spectrum_tables",
+    "resolve_lut",
+    "DEFAULT_LUT_MODE",
     "DEFAULT_ETA",
     "DEFAULT_ROUGHNESS",
     "DEFAULT_SO2",
@@ -171,7 +180,7 @@ DEFAULT_BLOOD = _layers.DEFAULT_BLOOD_FRACTION
 DIFFUSE_SAMPLING_ALBEDO = 0.5
 
 #: Default kernel representation of the LUT (see :class:`PackedLUT`): "fast" or "exact".
-_LUT_MODE = "fast"
+DEFAULT_LUT_MODE = "fast"
 
 
 
@@ -293,7 +302,7 @@ class PackedLUT:
     """
 
     def __init__(self, lut, mode: str | None = None):
-        mode = mode or _LUT_MODE
+        mode = mode or DEFAULT_LUT_MODE
         if mode not in ("fast", "exact"):
             raise SkinrenderError(f"skin BSDF: lut_mode must be 'fast' or 'exact', not {mode!r}")
         axes = _validate_lut(lut)
@@ -402,7 +411,7 @@ class PackedLUT:
 
 def pack_lut(lut, mode: str | None = None) -> PackedLUT:
     """Build (or fetch from cache) the :class:`PackedLUT` of a SkinLUT-like object."""
-    key = (id(lut), mode or _LUT_MODE)
+    key = (id(lut), mode or DEFAULT_LUT_MODE)
     with _lock:
         hit = _pack_cache.get(key)
         if hit is not None and hit[0] is lut:
@@ -418,7 +427,6 @@ _pack_cache: dict = {}
 _default_lut: Any = None
 _registered: set[str] = set()
 _classes: dict = {}
-_device_tables: dict = {}
 
 
 def set_default_lut(lut) -> None:
@@ -454,7 +462,14 @@ def _load_lut_file(path) -> Any:
     return load_lut(p, build_if_missing=False)
 
 
-def _resolve_lut(lut_file: str | None):
+def resolve_lut(lut_file: str | None = None):
+    """The LUT a ``skin`` BSDF reads: the table of ``lut_file`` when given, else the default LUT.
+
+    The default is the object set by :func:`set_default_lut`; when none is set (or a path is), it is loaded
+    with ``skinrender.optics.lut.load_lut`` (never built here) and kept as the new default, so every BSDF
+    and every caller comparing a render with the model (e.g. :mod:`skinrender.analysis.weight_check`) uses
+    the very same table.  Raises :class:`SkinrenderError` when a named file is missing.
+    """
     if lut_file:
         return _load_lut_file(lut_file)
     lut = _default_lut
@@ -462,23 +477,6 @@ def _resolve_lut(lut_file: str | None):
         lut = _load_lut_file(lut)
         set_default_lut(lut)
     return lut
-
-
-# ---------------------------------------------------------------------------
-# Mitsuba side (only touched after register_skin_bsdf())
-# ---------------------------------------------------------------------------
-
-def _device_table(mi, packed: PackedLUT):
-    """(table, [None | (axis values, aux index) per axis]) as Dr.Jit arrays, cached."""
-    key = (mi.variant(), id(packed))
-    hit = _device_tables.get(key)
-    if hit is None or hit[0] is not packed:
-        buf = mi.UInt64(packed.data) if packed.mode == "fast" else mi.Float(packed.data)
-        aux = [None if x is None else (mi.Float(packed.axes[d].astype(np.float32)), mi.UInt32(x[2]))
-               for d, x in enumerate(packed.aux)]
-        hit = (packed, (buf, aux))
-        _device_tables[key] = hit
-    return hit[1]
 
 
 def spectrum_tables(packed: PackedLUT, melanin: float, blood: float, so2: float):
@@ -505,391 +503,6 @@ def spectrum_tables(packed: PackedLUT, melanin: float, blood: float, so2: float)
     return r, derivs[0], derivs[1]
 
 
-def _spectrum_tables(mi, packed: PackedLUT, melanin: float, blood: float, so2: float):
-    r, db, ds = spectrum_tables(packed, melanin, blood, so2)
-    dev = [mi.Float(x.astype(np.float32)) for x in (r, db, ds)]
-    return (*dev, packed.origin[0], 1.0 / packed.step[0], packed.count[0])
-
-
-def _make_class(mi, dr):
-    variant = mi.variant()
-    if variant in _classes:
-        return _classes[variant]
-    if not mi.is_spectral or mi.is_polarized:
-        raise SkinrenderError(
-            f"skin BSDF needs an unpolarised spectral variant (e.g. llvm_ad_spectral), "
-            f"not {variant}; use skinrender.render.backend.set_variant()")
-
-    Flags = mi.BSDFFlags
-    n_wl = dr.size_v(mi.UnpolarizedSpectrum)
-
-    class SkinBSDF(mi.BSDF):
-        """Python ``mi.BSDF`` implementing the model of :mod:`skinrender.render.skin_bsdf`."""
-
-        def __init__(self, props):
-            mi.BSDF.__init__(self, props)
-
-            def num(name, default, lo=None, hi=None):
-                v = float(props.get(name, default))
-                if (lo is not None and v < lo) or (hi is not None and v > hi):
-                    raise SkinrenderError(f"skin BSDF: '{name}' = {v} is outside [{lo}, {hi}]")
-                return v
-
-            lut_file = props.get("lut_file", "") if "lut_file" in props else ""
-            self.lut = _resolve_lut(lut_file or None)
-            lut_mode = props.get("lut_mode", _LUT_MODE) if "lut_mode" in props else _LUT_MODE
-            self.packed = pack_lut(self.lut, str(lut_mode))
-            self.table, self.aux = _device_table(mi, self.packed)
-
-            self.melanin = props.get_texture("melanin", DEFAULT_MELANIN)
-            self.blood = props.get_texture("blood", DEFAULT_BLOOD)
-            self.so2 = props.get_texture("so2", DEFAULT_SO2)
-            self.perfusion = props.get_texture("perfusion", 1.0)
-
-            params = getattr(self.lut, "params", None) or {}
-            eta_default = DEFAULT_ETA
-            for key in ("n_tissue", "n_skin", "eta", "n"):
-                if isinstance(params, dict) and isinstance(params.get(key), (int, float)):
-                    eta_default = float(params[key])
-                    break
-            self.eta = num("eta", eta_default, 1.0 + 1e-6, 3.0)
-            self.specular = num("specular", 1.0, 0.0, 1.0)
-            # Interface constants (compile-time literals; change -> new kernel).
-            self.f_normal = self.specular * float(fresnel_dielectric(1.0, self.eta))
-            self.f_hemi = self.specular * hemispherical_fresnel(self.eta)
-
-            # Differentiable per-frame parameters: opaque so new values do not recompile.
-            self.alpha = mi.Float(num("roughness", DEFAULT_ROUGHNESS, 1e-4, 1.0))
-            self.pulse = mi.Float(num("pulse", 0.0))
-            self.amplitude = mi.Float(num("amplitude", DEFAULT_AMPLITUDE, 0.0))
-            self.so2_arterial = mi.Float(num("so2_arterial", DEFAULT_SO2_ARTERIAL, 0.0, 1.0))
-            self._make_opaque()
-            self._update_tables()
-
-            glossy = Flags.GlossyReflection | Flags.FrontSide
-            diffuse = Flags.DiffuseReflection | Flags.FrontSide
-            if self.melanin.is_spatially_varying() or self.blood.is_spatially_varying() \
-                    or self.so2.is_spatially_varying() or self.perfusion.is_spatially_varying():
-                glossy = glossy | Flags.SpatiallyVarying
-                diffuse = diffuse | Flags.SpatiallyVarying
-            self.m_components = [glossy, diffuse]
-            self.m_flags = glossy | diffuse
-
-        # -- parameters -------------------------------------------------------------
-        def _make_opaque(self):
-            dr.make_opaque(self.alpha, self.pulse, self.amplitude, self.so2_arterial)
-
-        def traverse(self, callback):
-            d = +mi.ParamFlags.Differentiable
-            callback.put("pulse", self.pulse, d)
-            callback.put("amplitude", self.amplitude, d)
-            callback.put("so2_arterial", self.so2_arterial, d)
-            callback.put("roughness", self.alpha, d)
-            callback.put("melanin", self.melanin, d)
-            callback.put("blood", self.blood, d)
-            callback.put("so2", self.so2, d)
-            callback.put("perfusion", self.perfusion, d)
-
-        def parameters_changed(self, keys):
-            self._make_opaque()
-            self._update_tables()
-
-        # -- chromophores and LUT ---------------------------------------------------
-        def _update_tables(self):
-            """Choose the table the kernel reads for the current (uniform) chromophores.
-
-            * all of melanin, blood, so2 and perfusion constant (no textures): the
-              chromophores are one point per frame, so the 1-D spectrum
-              ``R_d(lambda_i) = lookup(lambda_i, melanin, blood(p), so2(p))`` on the
-              LUT's wavelength nodes is computed here (again whenever a parameter such
-              as ``pulse`` changes) with its partial derivatives ``dR_d/dblood`` and
-              ``dR_d/dso2`` (exact for the multilinear table: it is linear in each
-              axis inside a cell; zero where the query is clamped);
-            * melanin constant: the 3-D slice of :meth:`PackedLUT.melanin_slice`;
-            * otherwise the 4-D table.
-            """
-            self._spectrum = None
-            self._slice = None
-            if self.melanin.is_spatially_varying():
-                return
-
-            def value(x):
-                return float(np.asarray(dr.detach(x), dtype=np.float64).ravel()[0])
-
-            m = value(self.melanin.mean())
-            textures = (self.blood, self.so2, self.perfusion)
-            if not any(t.is_spatially_varying() for t in textures):
-                b0, s0, perf = (value(t.mean()) for t in textures)
-                blood, so2 = effective_blood_so2(b0, s0, perf, value(self.pulse), value(self.amplitude),
-                                                 value(self.so2_arterial))
-                self._spectrum = _spectrum_tables(mi, self.packed, m, float(blood), float(so2))
-                return
-            packed = self.packed.melanin_slice(m)
-            self._slice = (packed,) + _device_table(mi, packed)
-
-        def _chromophores(self, si, active):
-            """(melanin, blood, so2) at the surface point, pulse applied."""
-            melanin = self.melanin.eval_1(si, active)
-            blood_0 = self.blood.eval_1(si, active)
-            so2_0 = self.so2.eval_1(si, active)
-            perfusion = self.perfusion.eval_1(si, active)
-            k = dr.maximum(self.amplitude * perfusion * self.pulse, K_MIN)
-            blood = blood_0 * (1.0 + k)
-            so2 = dr.clip((so2_0 + k * self.so2_arterial) / (1.0 + k), 0.0, 1.0)
-            return melanin, blood, so2
-
-        @staticmethod
-        def _node(u, n):
-            """(cell index, fraction) of the node coordinate ``u`` clamped to [0, n - 1].
-
-            NaN maps to 0, so unmasked gathers stay inside the table."""
-            u = dr.minimum(dr.select(u > 0.0, u, 0.0), float(n - 1))
-            i = dr.minimum(mi.UInt32(u), n - 2)
-            return i, u - mi.Float(i)
-
-        def _axis(self, p, aux, d, x):
-            """(cell index, fraction) of ``x`` on LUT axis ``d`` of ``p`` (clamped to the table)."""
-            if p.uniform[d]:
-                return self._node((x - p.origin[d]) * (1.0 / p.step[d]), p.count[d])
-            values, index = aux[d]
-            K, h, _ = p.aux[d]
-            x = dr.minimum(dr.select(x > p.origin[d], x, p.origin[d]), float(p.axes[d][-1]))
-            k = dr.minimum(mi.UInt32((x - p.origin[d]) * (1.0 / h)), K - 1)
-            i = dr.gather(mi.UInt32, index, k)
-            up = (x >= dr.gather(mi.Float, values, i + 1)) & (i < p.count[d] - 2)
-            i = dr.select(up, i + 1, i)
-            a0 = dr.gather(mi.Float, values, i)
-            a1 = dr.gather(mi.Float, values, i + 1)
-            return i, dr.clip((x - a0) / (a1 - a0), 0.0, 1.0)
-
-        def _spectrum_lookup(self, si, blood, so2):
-            """R_d from the per-frame spectrum (uniform chromophores), linear in wavelength.
-
-            ``R_d = R(lambda) + (blood - detach(blood)) dR/dblood + (so2 - detach(so2)) dR/dso2``:
-            the added terms are exactly zero in value and carry the derivative w.r.t.
-            pulse, amplitude, so2_arterial and the texture values (traced only when
-            one of them has a gradient)."""
-            r0, d_blood, d_so2, w0, inv_dw, nw = self._spectrum
-            ad = dr.grad_enabled(blood) or dr.grad_enabled(so2)
-            out = []
-            for j in range(n_wl):
-                iw, tw = self._node((si.wavelengths[j] - w0) * inv_dw, nw)
-
-                def at(table):
-                    return dr.lerp(dr.gather(mi.Float, table, iw), dr.gather(mi.Float, table, iw + 1), tw)
-
-                r = at(r0)
-                if ad:
-                    r = dr.fma(blood - dr.detach(blood), at(d_blood), r)
-                    r = dr.fma(so2 - dr.detach(so2), at(d_so2), r)
-                out.append(r)
-            return mi.UnpolarizedSpectrum(*out)
-
-        def _reflectance(self, si, active):
-            """R_d at the ray's wavelengths: mi.UnpolarizedSpectrum.
-
-            The reads do not depend on the caller's mask: textures are read where the
-            interaction is valid and the table (whose indices are always clamped into
-            range) unmasked, so the identical lookups of ``eval_pdf`` and ``sample`` at
-            one interaction (the path tracer calls both) are merged into one by Dr.Jit's
-            value numbering; lanes outside ``active`` are discarded by the callers.
-            Inside a symbolic trace (an integrator's loop) the textures are read where
-            ``si.is_valid()`` rather than under the caller's mask, for the same reason;
-            outside one (a direct call, e.g. on a hand-made interaction whose ``t`` is
-            infinite) under ``active``."""
-            tex_active = si.is_valid() if dr.flag(dr.JitFlag.SymbolicScope) else active
-            melanin, blood, so2 = self._chromophores(si, tex_active)
-            if self._spectrum is not None and not dr.grad_enabled(melanin):
-                return self._spectrum_lookup(si, blood, so2)
-            if self._slice is not None and not dr.grad_enabled(melanin):
-                p, table, aux = self._slice  # constant melanin: 3-D slice
-            else:
-                p, table, aux = self.packed, self.table, self.aux
-            collapsed = p.count[1] == 1
-            (ib, tb), (i_s, ts) = self._axis(p, aux, 2, blood), self._axis(p, aux, 3, so2)
-            base = ib * p.strides[2] + i_s * p.strides[3]
-            if not collapsed:
-                im, tm = self._axis(p, aux, 1, melanin)
-                base = base + im * p.strides[1]
-            inv_dw, w0, nw = 1.0 / p.step[0], p.origin[0], p.count[0]
-            out = []
-            if p.mode == "fast":
-                # melanin nodes; the (blood, so2) corners are packed in one word
-                rows = (base,) if collapsed else (base, base + p.strides[1])
-                lo, scale = p.lo, p.scale
-                for j in range(n_wl):
-                    iw, tw = self._node((si.wavelengths[j] - w0) * inv_dw, nw)
-                    vals = []
-                    for r in rows:
-                        for dw in (0, 1):
-                            word = dr.gather(mi.UInt64, table, r + iw + dw)
-                            w_lo, w_hi = mi.UInt32(word & 0xFFFFFFFF), mi.UInt32(word >> 32)
-                            q00, q01 = mi.Float(w_lo & 0xFFFF), mi.Float(w_lo >> 16)  # (b, s), (b, s+1)
-                            q10, q11 = mi.Float(w_hi & 0xFFFF), mi.Float(w_hi >> 16)  # (b+1, s), (b+1, s+1)
-                            vals.append(dr.lerp(dr.lerp(q00, q01, ts), dr.lerp(q10, q11, ts), tb))
-                    v = dr.lerp(vals[0], vals[1], tw)
-                    if not collapsed:
-                        v = dr.lerp(v, dr.lerp(vals[2], vals[3], tw), tm)
-                    out.append(dr.fma(v, scale, lo))
-                return mi.UnpolarizedSpectrum(*out)
-            corners = [base + (dm * p.strides[1] + db * p.strides[2] + ds * p.strides[3])
-                       for dm, db, ds in itertools.product((0,) if collapsed else (0, 1), (0, 1), (0, 1))]
-            weights = (ts, tb) if collapsed else (ts, tb, tm)
-            for j in range(n_wl):
-                iw, tw = self._node((si.wavelengths[j] - w0) * inv_dw, nw)
-                vals = [dr.lerp(dr.gather(mi.Float, table, c + iw),
-                                dr.gather(mi.Float, table, c + iw + 1), tw) for c in corners]
-                # corners ordered (m, b, s) with s fastest: reduce s, then b, then m
-                for t in weights:
-                    vals = [dr.lerp(vals[2 * c], vals[2 * c + 1], t) for c in range(len(vals) // 2)]
-                out.append(vals[0])
-            return mi.UnpolarizedSpectrum(*out)
-
-        # -- interface ---------------------------------------------------------------
-        def _fresnel(self, cos_theta):
-            return self.specular * mi.fresnel(cos_theta, self.eta)[0]
-
-        def _lobes(self, ctx):
-            has_spec = self.specular > 0.0 and ctx.is_enabled(Flags.GlossyReflection, 0)
-            has_diff = ctx.is_enabled(Flags.DiffuseReflection, 1)
-            return has_spec, has_diff
-
-        def _p_spec(self, f_i, has_spec, has_diff):
-            if not has_spec:
-                return mi.Float(0.0)
-            if not has_diff:
-                return mi.Float(1.0)
-            return f_i / (f_i + (1.0 - f_i) * DIFFUSE_SAMPLING_ALBEDO)
-
-        def _distr(self):
-            return mi.MicrofacetDistribution(mi.MicrofacetType.GGX, self.alpha, True)
-
-        def _eval_pdf(self, ctx, si, wo, active, refl=None):
-            """(f cos_o, pdf); ``refl``: R_d already looked up at ``si`` (or None)."""
-            cos_i = mi.Frame3f.cos_theta(si.wi)
-            cos_o = mi.Frame3f.cos_theta(wo)
-            active = active & (cos_i > 0.0) & (cos_o > 0.0)
-            has_spec, has_diff = self._lobes(ctx)
-            value = dr.zeros(mi.UnpolarizedSpectrum)
-            pdf = mi.Float(0.0)
-            f_i = self._fresnel(cos_i) if self.specular > 0.0 else mi.Float(0.0)
-            p_s = self._p_spec(f_i, has_spec, has_diff)
-            if has_spec:
-                distr = self._distr()
-                h = dr.normalize(si.wi + wo)
-                d = distr.eval(h)
-                g = distr.G(si.wi, wo, h)
-                f_h = self._fresnel(dr.dot(si.wi, h))
-                value += f_h * d * g / (4.0 * cos_i)  # f_s * cos_o
-                pdf_s = d * distr.smith_g1(si.wi, h) / (4.0 * cos_i)
-                pdf += p_s * dr.select(dr.dot(wo, h) > 0.0, pdf_s, 0.0)
-            if has_diff:
-                if refl is None:
-                    refl = self._reflectance(si, active)
-                coupling = 1.0
-                if self.specular > 0.0:
-                    coupling = ((1.0 - f_i) * (1.0 - self._fresnel(cos_o))
-                                * (1.0 / ((1.0 - self.f_normal) * (1.0 - self.f_hemi))))
-                value += refl * (coupling * cos_o * dr.inv_pi)
-                pdf += (1.0 - p_s) * mi.warp.square_to_cosine_hemisphere_pdf(wo)
-            return dr.select(active, value, 0.0), dr.select(active, pdf, 0.0)
-
-        def eval(self, ctx, si, wo, active=True):
-            return self._eval_pdf(ctx, si, wo, active)[0]
-
-        def pdf(self, ctx, si, wo, active=True):
-            cos_i = mi.Frame3f.cos_theta(si.wi)
-            cos_o = mi.Frame3f.cos_theta(wo)
-            active = active & (cos_i > 0.0) & (cos_o > 0.0)
-            has_spec, has_diff = self._lobes(ctx)
-            f_i = self._fresnel(cos_i) if self.specular > 0.0 else mi.Float(0.0)
-            p_s = self._p_spec(f_i, has_spec, has_diff)
-            pdf = mi.Float(0.0)
-            if has_spec:
-                distr = self._distr()
-                h = dr.normalize(si.wi + wo)
-                pdf_s = distr.eval(h) * distr.smith_g1(si.wi, h) / (4.0 * cos_i)
-                pdf += p_s * dr.select(dr.dot(wo, h) > 0.0, pdf_s, 0.0)
-            if has_diff:
-                pdf += (1.0 - p_s) * mi.warp.square_to_cosine_hemisphere_pdf(wo)
-            return dr.select(active, pdf, 0.0)
-
-        def eval_pdf(self, ctx, si, wo, active=True):
-            return self._eval_pdf(ctx, si, wo, active)
-
-        def _sample(self, ctx, si, sample1, sample2, active, refl=None):
-            cos_i = mi.Frame3f.cos_theta(si.wi)
-            active = active & (cos_i > 0.0)
-            has_spec, has_diff = self._lobes(ctx)
-            bs = dr.zeros(mi.BSDFSample3f)
-            if not (has_spec or has_diff):
-                return bs, dr.zeros(mi.UnpolarizedSpectrum)
-            f_i = self._fresnel(cos_i) if self.specular > 0.0 else mi.Float(0.0)
-            p_s = self._p_spec(f_i, has_spec, has_diff)
-            wo = mi.warp.square_to_cosine_hemisphere(sample2)
-            sel_spec = mi.Bool(False)
-            if has_spec:
-                sel_spec = sample1 < p_s
-                m = self._distr().sample(si.wi, sample2)[0]
-                wo = dr.select(sel_spec, mi.reflect(si.wi, m), wo)
-            value, pdf = self._eval_pdf(ctx, si, wo, active, refl)
-            bs.wo = wo
-            bs.pdf = pdf
-            bs.eta = 1.0
-            bs.sampled_component = dr.select(sel_spec, mi.UInt32(0), mi.UInt32(1))
-            bs.sampled_type = dr.select(sel_spec, mi.UInt32(+Flags.GlossyReflection),
-                                        mi.UInt32(+Flags.DiffuseReflection))
-            active = active & (pdf > 0.0)
-            return bs, dr.select(active, value / pdf, 0.0)
-
-        def sample(self, ctx, si, sample1, sample2, active=True):
-            return self._sample(ctx, si, sample1, sample2, active)
-
-        def eval_pdf_sample(self, ctx, si, wo, sample1, sample2, active=True):
-            """eval_pdf(wo) and sample() sharing one LUT lookup.
-
-            Mitsuba's ``path`` integrator does not reach this override (it calls
-            ``eval_pdf`` and ``sample``, measured with mitsuba 3.9.1); there the two
-            lookups are merged by value numbering instead (see :meth:`_reflectance`)."""
-            refl = None
-            if ctx.is_enabled(Flags.DiffuseReflection, 1):
-                refl = self._reflectance(si, active & (mi.Frame3f.cos_theta(si.wi) > 0.0))
-            value, pdf = self._eval_pdf(ctx, si, wo, active, refl)
-            bs, weight = self._sample(ctx, si, sample1, sample2, active, refl)
-            return value, pdf, bs, weight
-
-        def eval_diffuse_reflectance(self, si, active=True):
-            return self._reflectance(si, active)
-
-        # -- attributes (AOVs) ------------------------------------------------------
-        _ATTRS = ("blood", "blood_0", "so2", "melanin", "perfusion")
-
-        def has_attribute(self, name, active=True):
-            return name in self._ATTRS
-
-        def eval_attribute_1(self, name, si, active=True):
-            if name == "melanin":
-                return self.melanin.eval_1(si, active)
-            if name == "blood_0":
-                return self.blood.eval_1(si, active)
-            if name == "perfusion":
-                return self.perfusion.eval_1(si, active)
-            if name in ("blood", "so2"):
-                _, blood, so2 = self._chromophores(si, active)
-                return blood if name == "blood" else so2
-            raise SkinrenderError(f"skin BSDF has no attribute '{name}'; choose one of {self._ATTRS}")
-
-        def to_string(self):
-            p = self.packed
-            return (f"SkinBSDF[eta={self.eta}, specular={self.specular}, roughness={self.alpha}, "
-                    f"pulse={self.pulse}, amplitude={self.amplitude}, so2_arterial={self.so2_arterial}, "
-                    f"lut={p.count} lut_mode={p.mode}, melanin={self.melanin}, blood={self.blood}, "
-                    f"so2={self.so2}, perfusion={self.perfusion}]")
-
-    _classes[variant] = SkinBSDF
-    return SkinBSDF
-
-
 def register_skin_bsdf(lut=None, variant: str | None = None):
     """Register the ``skin`` BSDF with Mitsuba (idempotent) and return its class.
 
@@ -897,19 +510,44 @@ def register_skin_bsdf(lut=None, variant: str | None = None):
     ``lut_file`` property (None keeps the current default, which falls back to
     ``skinrender.optics.lut.load_lut()``).  ``variant``: passed to
     :func:`skinrender.render.backend.set_variant` (None: its automatic choice).
+    The class is :class:`skinrender.render.skin_plugin.SkinBSDF` of that variant.
     """
     from skinrender.render.backend import set_variant
 
     mi = set_variant(variant)
-    import drjit as dr
-
     if lut is not None:
         set_default_lut(lut)
-    cls = _make_class(mi, dr)
+    cls = _plugin_class(mi)
     with _lock:
         if mi.variant() not in _registered:
             mi.register_bsdf(PLUGIN_NAME, lambda props: cls(props))
             _registered.add(mi.variant())
+    return cls
+
+
+def _plugin_class(mi):
+    """The ``mi.BSDF`` subclass of the current variant, made once per variant.
+
+    :mod:`skinrender.render.skin_plugin` derives its class from the variant's ``mi.BSDF`` when it is
+    executed; for another variant than the one it was last executed for it is executed again
+    (``importlib.reload``), and every variant's class is kept here.
+    """
+    import importlib
+
+    variant = mi.variant()
+    with _lock:
+        cls = _classes.get(variant)
+        if cls is not None:
+            return cls
+        if not mi.is_spectral or mi.is_polarized:
+            raise SkinrenderError(
+                f"skin BSDF needs an unpolarised spectral variant (e.g. llvm_ad_spectral), "
+                f"not {variant}; use skinrender.render.backend.set_variant()")
+        from skinrender.render import skin_plugin
+
+        if skin_plugin.VARIANT != variant:
+            skin_plugin = importlib.reload(skin_plugin)
+        cls = _classes[variant] = skin_plugin.SkinBSDF
     return cls
 
 

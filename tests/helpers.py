@@ -1,0 +1,47 @@
+"""Test inputs that several test modules build: small synthetic avatar bundles."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def write_map(path, arr):
+    """A one-channel (Y) float32 EXR map."""
+    from skinrender.io.exr import write_exr
+
+    write_exr(path, {"Y": np.asarray(arr, np.float32)})
+
+
+def make_sphere_bundle(folder: Path) -> Path:
+    """A 0.1 m sphere facing +Z with spherical UVs, a skin-coloured texture with a blue patch (not skin)
+    on the front, constant melanin/blood maps and a skin mask that is 0 on the patch."""
+    import imageio.v3 as iio
+    import trimesh
+
+    from skinrender.avatar.bundle import make_bundle
+
+    folder.mkdir(parents=True, exist_ok=True)
+    tm = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
+    p = tm.vertices / 0.1
+    uv = np.stack([0.5 + np.arctan2(p[:, 0], p[:, 2]) / (2 * np.pi), 0.5 + np.arcsin(np.clip(p[:, 1], -1, 1)) / np.pi], -1)
+    tm.visual = trimesh.visual.TextureVisuals(uv=uv)
+    tm.export(folder / "sphere.obj")
+    H, W = 32, 64
+    tex = np.empty((H, W, 3), np.uint8)
+    tex[:] = (200, 150, 125)
+    patch = np.zeros((H, W), bool)
+    patch[9:14, 28:37] = True             # rows from the top: v ~ 0.56-0.72, u ~ 0.44-0.58 (front, above centre)
+    tex[patch] = (30, 60, 200)
+    iio.imwrite(folder / "sphere.png", tex)
+    bundle = make_bundle(folder / "sphere.obj", texture=folder / "sphere.png", length_unit="m")
+    write_map(folder / "skin.exr", np.where(patch, 0.0, 1.0))
+    write_map(folder / "melanin.exr", np.full((H, W), 0.05))
+    write_map(folder / "blood.exr", np.full((H, W), 0.02))
+    data = json.loads(bundle.read_text())
+    data["maps"] = {"skin_mask": {"path": "skin.exr"}, "melanin": {"path": "melanin.exr"},
+                    "blood": {"path": "blood.exr"}}
+    bundle.write_text(json.dumps(data))
+    return bundle
