@@ -1,5 +1,6 @@
 """The pulse-to-blood model: how the blood-volume pulse ``p(t)`` moves dermal blood (numpy; the skin BSDF's kernel
-evaluates the same formula, held equal by ``tests/test_physio_blood.py`` and the BSDF tests)::
+evaluates the same formula; ``tests/test_skin_bsdf.py`` holds the two equal, ``tests/test_physio_blood.py`` tests the
+model)::
 
     k     = max(amplitude * perfusion * pulse, K_MIN)
     blood = blood_0 (1 + k)
