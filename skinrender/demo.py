@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from skinrender.io.atomic import json_default, atomic_dir, check_output_path
+from skinrender.io.atomic import json_default, atomic_dir
+from skinrender.io.outputs import output_lock, prepare_output
 from skinrender.post.animate import AnimateOptions, animate
 
 __all__ = ["run_demo", "DEMO_BPM"]
@@ -48,16 +49,16 @@ def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = Tr
     from skinrender.post.mask_figure import mask_heatmap_figure
 
     out_dir = Path(out_dir)
-    check_output_path(out_dir, overwrite)
+    prepare_output(out_dir, overwrite=overwrite)          # the output policy, skinrender.io.outputs
     summary: dict = {"heart_rate_bpm": DEMO_BPM, "clips": {}}
-    with atomic_dir(out_dir, overwrite=overwrite) as tmp:
+    with output_lock(out_dir), atomic_dir(out_dir, overwrite=overwrite) as tmp:
         photo = tmp / "astronaut.png"
         iio.imwrite(photo, skimage.data.astronaut())
         sides = {}
         for cond in DEMO_CONDITIONS:
             sides[cond] = animate(photo, tmp / f"{cond}.mkv",
                                   AnimateOptions(condition=cond, heart_rate_bpm=DEMO_BPM, duration_s=duration_s, fps=fps),
-                                  progress=progress)
+                                  progress=progress, register=False)
             summary["clips"][cond] = {"file": f"{cond}.mkv", "gamma": sides[cond]["gamma"],
                                       "green_pp_percent": sides[cond]["green_pp_percent"]}
             print(f"  {cond}.mkv written")

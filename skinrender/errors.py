@@ -11,7 +11,21 @@ class SkinrenderError(Exception):
 
 
 class NoFaceError(SkinrenderError):
-    """No face was found where one is needed."""
+    """No face was found where one is needed.
+
+    ``what`` says where none was found, ``hint`` what to do; the message is ``"what; hint"``.  A command
+    replaces the hint with one naming its own options (:meth:`with_hint`), so that no message suggests an
+    option the command does not have.
+    """
+
+    def __init__(self, what: str, hint: str | None = None):
+        super().__init__(f"{what}; {hint}" if hint else what)
+        self.what = what
+        self.hint = hint
+
+    def with_hint(self, hint: str) -> "NoFaceError":
+        """The same finding with another ``hint``."""
+        return NoFaceError(self.what, hint)
 
 
 class Interrupted(KeyboardInterrupt):

@@ -117,9 +117,15 @@ def test_existing_output_refused(small_rgb_png, tmp_path):
     out.write_bytes(b"precious")
     with pytest.raises(SkinrenderError, match="--overwrite"):
         animate(small_rgb_png, out, AnimateOptions(**FAST), progress=False)
+    with pytest.raises(SkinrenderError, match="not written by skinrender"):   # --overwrite replaces only ours
+        animate(small_rgb_png, out, AnimateOptions(overwrite=True, **FAST), progress=False)
     assert out.read_bytes() == b"precious"
-    animate(small_rgb_png, out, AnimateOptions(overwrite=True, **FAST), progress=False)
-    assert out.stat().st_size > 100
+    out.unlink()
+    animate(small_rgb_png, out, AnimateOptions(**FAST), progress=False)
+    first = out.read_bytes()
+    animate(small_rgb_png, out, AnimateOptions(overwrite=True, condition="baseline", mask="uniform", duration_s=1,
+                                               fps=10), progress=False)
+    assert out.stat().st_size > 100 and out.read_bytes() != first
 
 
 def test_interrupted_animation_leaves_nothing(small_rgb_png, tmp_path, monkeypatch):
@@ -213,3 +219,90 @@ def test_weights_command(capsys, tmp_path):
     text = capsys.readouterr().out
     assert "angle to paper" in text and "PBV" in text and "illuminant A" in text
     assert main(["weights", "--skin-type", "VII"]) == 2
+    for bad in (["--amplitude", "0.5"], ["--amplitude", "nan"], ["--blood", "inf"], ["--so2", "nan"]):
+        assert main(["weights", *bad]) == 2
+        assert bad[0] in capsys.readouterr().err
+
+
+# ---- ground truth that cannot lie ----------------------------------------------------------------------------------
+
+def _mean_green_rate_bpm(clip, fps):
+    """The clip's pulse rate measured as an observer would: the strongest spectral peak of the frames' mean green
+    (mean removed, Hann window, no zero padding: bins of fps / N), searched over the whole band up to Nyquist."""
+    g = np.array([f[..., 1].mean() for f in read_video_frames(clip)], np.float64)
+    spec = np.abs(np.fft.rfft((g - g.mean()) * np.hanning(len(g))))
+    freqs = np.fft.rfftfreq(len(g), 1.0 / fps)
+    spec[freqs < 0.25] = 0.0                                     # below 15 BPM: drift, not a pulse
+    return 60.0 * freqs[int(np.argmax(spec))], 60.0 * fps / len(g)
+
+
+@pytest.mark.parametrize("waveform", ["data", "sine"])
+def test_clip_pulses_at_the_sidecars_rate(small_rgb_png, tmp_path, waveform):
+    """Render a photo clip at rates drawn from a seeded generator, measure its pulse from the mean green, and compare
+    with the sidecar's heart_rate_bpm: they agree within one FFT bin."""
+    from skinrender.physio.pulse import HR_MAX_BPM, HR_MIN_BPM
+
+    rng = np.random.default_rng(2021)
+    for k, bpm in enumerate(rng.uniform(HR_MIN_BPM, HR_MAX_BPM, 3).round(1)):
+        fps = float(rng.choice([15.0, 25.0, 30.0]))
+        out = tmp_path / f"c{k}.mkv"
+        side = animate(small_rgb_png, out, AnimateOptions(heart_rate_bpm=float(bpm), duration_s=20.0, fps=fps,
+                                                          mask="uniform", waveform=waveform, gamma=2.0),
+                       progress=False)
+        measured, resolution = _mean_green_rate_bpm(out, fps)
+        assert side["heart_rate_bpm"] == pytest.approx(bpm)
+        assert abs(measured - side["heart_rate_bpm"]) <= resolution, (bpm, fps, measured)
+
+
+def test_recording_rate_is_kept_and_recorded(small_rgb_png, tmp_path):
+    """Without --bpm a recording keeps its own rate, and the sidecar says which it is (and what was measured)."""
+    from skinrender.physio.pulse import data_pulse
+
+    t = np.arange(0.0, 20.0, 0.02)
+    csv = tmp_path / "rec.csv"
+    csv.write_text("t_s,ppg\n" + "\n".join(f"{a:.4f},{b:.6f}" for a, b in zip(t, data_pulse(t, 84.0).value)))
+    out = tmp_path / "rec.mkv"
+    side = animate(small_rgb_png, out, AnimateOptions(waveform=str(csv), duration_s=20.0, fps=30.0, mask="uniform",
+                                                      gamma=2.0), progress=False)
+    assert side["heart_rate_bpm"] == pytest.approx(84.0, abs=0.5)
+    assert side["pulse"]["params"]["recording_rate_bpm_wide_band"] == pytest.approx(84.0, abs=0.5)
+    measured, resolution = _mean_green_rate_bpm(out, 30.0)
+    assert abs(measured - side["heart_rate_bpm"]) <= resolution
+    with pytest.warns(UserWarning, match="retiming"):
+        side = animate(small_rgb_png, tmp_path / "fast.mkv", AnimateOptions(waveform=str(csv), heart_rate_bpm=150,
+                       duration_s=5.0, fps=30.0, mask="uniform"), progress=False)
+    assert side["heart_rate_bpm"] == 150
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"fps": 4.0, "heart_rate_bpm": 180}, "Nyquist"),
+    ({"fps": 4.0}, "Nyquist"),                                    # the default 72 BPM needs more than 4.8 fps
+    ({"condition": "original", "fps": 4.0, "heart_rate_bpm": 180}, "Nyquist"),
+    ({"duration_s": 1e9}, "--duration"),
+    ({"fps": 1e9}, "--fps"),
+    ({"gamma": 1e30}, "--gamma"),
+    ({"green_pp_percent": 50.0}, "--green-pp-percent"),
+])
+def test_what_would_make_the_sidecar_lie_is_refused(small_rgb_png, tmp_path, kw, match):
+    out = tmp_path / "o"
+    out.mkdir()
+    with pytest.raises(SkinrenderError, match=match):
+        animate(small_rgb_png, out / "c.mkv", AnimateOptions(**{**FAST, **kw}), progress=False)
+    _nothing_written(out)
+
+
+def test_truncated_video_needs_accept_short(small_rgb_png, tmp_path):
+    whole = tmp_path / "whole.mkv"
+    animate(small_rgb_png, whole, AnimateOptions(condition="original", duration_s=4.0, fps=25.0, mask="uniform"),
+            progress=False)
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.mkv"
+    cut.write_bytes(data[: len(data) // 2])
+    out = tmp_path / "o"
+    out.mkdir()
+    with pytest.raises(SkinrenderError, match="decodable frames of 100 claimed"):
+        animate(cut, out / "c.mkv", AnimateOptions(mask="uniform"), progress=False)
+    _nothing_written(out)
+    with pytest.warns(UserWarning, match="--accept-short"):
+        side = animate(cut, out / "c.mkv", AnimateOptions(mask="uniform", accept_short=True), progress=False)
+    assert side["n_frames"] == side["input"]["n_frames"] < side["input"]["claimed_frames"] == 100

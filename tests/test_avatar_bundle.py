@@ -17,7 +17,6 @@ from skinrender.avatar.mesh import (load_mesh, mesh_data_from_trimesh, non_manif
 from skinrender.errors import SkinrenderError
 
 REPO = Path(__file__).resolve().parent.parent
-JAMES = REPO.parent / "shared" / "assets" / "james_scan"
 
 
 def _skin_texture(h=64, w=64):
@@ -136,6 +135,66 @@ def test_paths_escaping_the_folder_fail_the_schema(bundle, path):
     assert "$.mesh.path" in _paths(r)
 
 
+@pytest.mark.parametrize("path, words", [
+    ("../head.obj", "has a '..' component"), ("/etc/passwd", "is an absolute path"),
+    ("C:/x.obj", "starts with a drive letter"), ("a\\b.obj", "contains a backslash"),
+])
+def test_escaping_paths_are_worded_for_people(bundle, path, words):
+    r = validate_bundle(_edit(bundle, lambda d: d["mesh"].__setitem__("path", path)))
+    (p,) = [p for p in r.errors if p.json_path == "$.mesh.path"]
+    assert p.message.startswith("schema: path must stay inside the bundle folder (no '..', no absolute path")
+    assert words in p.message and "anyOf" not in p.message and "should not be valid" not in p.message
+
+
+def test_every_schema_failure_is_a_sentence_without_schema_text(bundle):
+    def bad(d):
+        d.update(schema_version="2.0", name=5, colour="red", shade="x")
+        d["mesh"]["length_unit"] = "furlong"
+        del d["mesh"]["up_axis"], d["mesh"]["length_unit"]
+        d["texture"]["color_space"] = "RGB"
+        d["maps"] = {"blood": {"path": ""}}
+    good = bundle.read_text()
+    r = validate_bundle(_edit(bundle, bad))
+    got = {p.json_path: p.message for p in r.errors}
+    assert got["$.schema_version"] == ("schema: '2.0' is not a schema version this skinrender reads (1.x); write "
+                                       f"\"schema_version\": \"{SCHEMA_VERSION}\" if the bundle follows this schema")
+    assert got["$.name"] == "schema: must be a string (text in quotes), not a number"
+    assert got["$.mesh"] == "schema: missing required entries 'length_unit', 'up_axis'; add them"
+    assert [p.json_path for p in r.errors].count("$.mesh") == 1       # one line for both missing entries
+    assert got["$"].startswith("schema: unknown entries 'colour', 'shade'; check the spelling (allowed here: ")
+    assert got["$.texture.color_space"] == "schema: must be 'sRGB' (got 'RGB')"
+    assert got["$.maps.blood.path"] == "schema: must not be empty"
+    bundle.write_text(good)
+    r = validate_bundle(_edit(bundle, lambda d: d["mesh"].__setitem__("up_axis", "up")))
+    assert r.errors[0].message == "schema: 'up' is not one of +X, -X, +Y, -Y, +Z, -Z; choose one of those"
+    bundle.write_text("[1, 2]")
+    assert validate_bundle(bundle).errors[0].message == "schema: must be an object ({...}), not a list ([...])"
+
+
+def test_bundle_files_that_cannot_be_read_are_reported_not_raised(tmp_path):
+    loop = tmp_path / "loop.json"
+    os.symlink(loop, loop)
+    (tmp_path / "deep.json").write_text("[" * 100000 + "]" * 100000)
+    (tmp_path / "big.json").write_text('{"format": ' + "9" * 5000 + "}")
+    (tmp_path / "latin1.json").write_bytes(b'{"name": "\xe9"}')
+    cases = {loop: "points back to itself (a loop)", tmp_path / ("x" * 300 + ".json"): "too long for the file system",
+             tmp_path / "a\x00b.json": "NUL byte", tmp_path / "deep.json": "nested too deeply",
+             tmp_path / "big.json": "more than 4300 digits", tmp_path: "it is a folder",
+             tmp_path / "latin1.json": "not UTF-8", tmp_path / "none.json": "does not exist"}
+    for path, words in cases.items():
+        r = validate_bundle(path)
+        assert not r.ok and _paths(r) == {"$"} and len(r.errors) == 1, (path, r.format())
+        assert words in r.errors[0].message and "\n" not in r.errors[0].message, (path, r.errors[0].message)
+
+
+@pytest.mark.parametrize("path, words", [("a\x00b.obj", "control character"), ("x" * 300 + ".obj", "too long"),
+                                          ("loop.obj", "a loop")])
+def test_content_paths_that_cannot_be_looked_up_are_reported(bundle, path, words):
+    os.symlink(bundle.parent / "loop.obj", bundle.parent / "loop.obj")
+    r = validate_bundle(_edit(bundle, lambda d: d["mesh"].__setitem__("path", path)))
+    assert _paths(r) == {"$.mesh.path"} and words in r.errors[0].message, r.format()
+
+
 def test_symlink_leading_out_of_the_folder_is_an_error(bundle, tmp_path_factory):
     outside = tmp_path_factory.mktemp("outside")
     _write_png(outside / "tex.png", _skin_texture())
@@ -219,6 +278,74 @@ def test_bad_bundle_writes_nothing(bundle, tmp_path):
     assert sorted(p.name for p in bundle.parent.iterdir()) == before and bundle.read_text() == text
 
 
+def test_write_bundle_maps_writes_exr_references_them_and_refuses_to_overwrite(bundle):
+    from skinrender.avatar.bundle import check_new_maps, map_file_name, write_bundle_maps
+    from skinrender.io.exr import read_exr
+
+    b = load_bundle(bundle)
+    assert map_file_name(b, "perfusion") == "head.avatar.perfusion.exr"
+    with pytest.raises(SkinrenderError, match="unknown map"):
+        map_file_name(b, "albedo")
+    targets = check_new_maps(b, ("melanin", "blood"))
+    assert targets == {"melanin": b.folder / "head.avatar.melanin.exr", "blood": b.folder / "head.avatar.blood.exr"}
+    mel = np.full((32, 32), 0.1, np.float32)      # half the 64 x 64 texture: 2^-1
+    blood = np.linspace(0, 0.05, 32 * 32, dtype=np.float32).reshape(32, 32)
+    files = write_bundle_maps(b, {"melanin": mel, "blood": blood},
+                              {"melanin": {"quantity": "melanin"}, "blood": {"quantity": "blood"}},
+                              "test_step", {"note": "written by the test"})
+    assert files == targets
+    chans, attrs = read_exr(files["blood"])
+    np.testing.assert_array_equal(chans["Y"], blood)
+    assert attrs["quantity"] == "blood"
+    data = json.loads(bundle.read_text())
+    assert data["maps"] == {"melanin": {"path": "head.avatar.melanin.exr", "channel": "Y"},
+                            "blood": {"path": "head.avatar.blood.exr", "channel": "Y"}}
+    assert data["provenance"]["test_step"] == {"note": "written by the test"}
+    assert data["provenance"]["make_bundle"]               # earlier provenance is kept
+    assert validate_bundle(bundle).ok
+    np.testing.assert_array_equal(load_bundle(bundle).load_map("melanin"), mel)
+    again = load_bundle(bundle)
+    with pytest.raises(SkinrenderError, match=r"map 'melanin' already exists .*--overwrite"):
+        check_new_maps(again, ("skin_mask", "melanin"))
+    (b.folder / "head.avatar.skin_mask.exr").write_bytes(b"")      # a file alone also blocks
+    with pytest.raises(SkinrenderError, match="map 'skin_mask' already exists"):
+        check_new_maps(again, ("skin_mask",))
+    assert set(check_new_maps(again, ("skin_mask", "melanin"), overwrite=True)) == {"skin_mask", "melanin"}
+
+
+def test_a_failed_map_write_leaves_no_orphan_that_blocks_the_rerun(bundle, monkeypatch):
+    from skinrender.avatar.bundle import check_new_maps, write_bundle_maps
+    from skinrender.io import exr
+    from skinrender.io.outputs import owned_by_skinrender
+
+    b = load_bundle(bundle)
+    text, before = bundle.read_text(), sorted(p.name for p in b.folder.iterdir())
+    real, calls = exr.write_exr, []
+
+    def disk_full_on_the_second(path, *a, **k):
+        calls.append(path)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device", str(path))
+        return real(path, *a, **k)
+
+    monkeypatch.setattr(exr, "write_exr", disk_full_on_the_second)
+    maps = {"melanin": np.full((32, 32), 0.1, np.float32), "blood": np.full((32, 32), 0.02, np.float32)}
+    attrs = {"melanin": {}, "blood": {}}
+    with pytest.raises(OSError, match="No space"):
+        write_bundle_maps(b, maps, attrs, "test_step", {})
+    assert sorted(p.name for p in b.folder.iterdir()) == before and bundle.read_text() == text
+    monkeypatch.setattr(exr, "write_exr", real)
+    assert set(check_new_maps(b, ("melanin", "blood"))) == {"melanin", "blood"}      # the rerun is not blocked
+    files = write_bundle_maps(b, maps, attrs, "test_step", {})
+    assert all(owned_by_skinrender(p) for p in files.values()) and owned_by_skinrender(bundle)
+    # a map file skinrender wrote that the bundle does not name (a run that stopped in between) does not block
+    (b.folder / "head.avatar.perfusion.exr").write_bytes(b"x")
+    from skinrender.io.outputs import record_output
+
+    record_output(b.folder / "head.avatar.perfusion.exr")
+    assert "perfusion" in check_new_maps(load_bundle(bundle), ("perfusion",))
+
+
 # ----------------------------------------------------------------------------- make-bundle
 
 def test_make_bundle_refuses_overwrite_and_outside_files(bundle, tmp_path_factory):
@@ -230,6 +357,42 @@ def test_make_bundle_refuses_overwrite_and_outside_files(bundle, tmp_path_factor
     other = tmp_path_factory.mktemp("elsewhere") / "b.json"
     with pytest.raises(SkinrenderError, match="outside the bundle's folder"):
         make_bundle(mesh, out=other)
+
+
+def test_make_bundle_refuses_a_folder_or_a_name_that_is_not_json(bundle):
+    mesh = bundle.parent / "head.obj"
+    (bundle.parent / "sub").mkdir()
+    for out in (bundle.parent / "sub", f"{bundle.parent / 'new'}/"):
+        with pytest.raises(SkinrenderError, match=r"is a folder; give the bundle's file name, e\.g\. .*head\.avatar\.json"):
+            make_bundle(mesh, out=out, overwrite=True)
+    with pytest.raises(SkinrenderError, match=r"a bundle is a JSON file; give a name ending in \.json"):
+        make_bundle(mesh, out=bundle.parent / "head.txt")
+    assert (bundle.parent / "sub").is_dir() and not (bundle.parent / "new").exists()
+
+
+@pytest.mark.parametrize("content, words", [(b"\x00\xff garbage \x13\x37" * 10, "it is not UTF-8 text"),
+                                             (b"v 1 2\nf 1 2 3 4 5\nnot obj at all {{{\n", "")])
+def test_make_bundle_on_a_file_that_is_not_a_mesh(tmp_path, content, words):
+    (tmp_path / "garbage.obj").write_bytes(content)
+    _write_png(tmp_path / "albedo.png", _skin_texture())
+    with pytest.raises(SkinrenderError) as e:
+        make_bundle(tmp_path / "garbage.obj", texture=tmp_path / "albedo.png")
+    msg = str(e.value)
+    assert "garbage.obj" in msg and words in msg and "\n" not in msg and "charset_normalizer" not in msg, msg
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["albedo.png", "garbage.obj"]
+
+
+def test_cli_prints_one_error_line_and_the_report_on_stdout(bundle, capsys):
+    from skinrender.cli.main import main
+
+    (bundle.parent / "albedo.png").unlink()
+    _edit(bundle, lambda d: d["mesh"].__setitem__("length_unit", "km"))
+    assert main(["validate-asset", str(bundle)]) == 2
+    out, err = capsys.readouterr()
+    assert err.count("\n") == 1 and err.startswith(f"skinrender: error: bundle '{bundle}' is not usable: $.mesh")
+    assert "NOT usable (1 error(s)" in out and "'km' is not one of m, cm, mm, in" in out
+    assert main(["validate-asset", str(bundle.parent / "loop.json")]) == 2
+    assert capsys.readouterr().err.endswith("$: the file does not exist; check the path\n")
 
 
 def test_guess_length_unit():
@@ -298,20 +461,14 @@ def test_non_manifold_edge_count_ignores_seams_and_boundaries():
     assert non_manifold_edge_count(faces3, np.arange(5)) == 1
 
 
-def _james():
-    if not JAMES.is_dir():
-        pytest.skip("../shared is absent (a user's fresh clone has none): skipping tests on the shared james scan")
-    return JAMES
-
-
-def test_james_seams_are_kept_and_units_are_metres():
-    d = load_mesh(_james() / "james.obj", length_unit="mm", up_axis="+Y")
-    # ../shared/assets/james_scan/README.md: 6393 positions, 12228 triangles
+def test_james_seams_are_kept_and_units_are_metres(james_dir):
+    d = load_mesh(james_dir / "james.obj", length_unit="mm", up_axis="+Y")
+    # the scan's own README (menpo3d james): 6393 positions, 12228 triangles
     assert d.n_positions == 6393 and d.n_faces == 12228
     assert d.n_vertices >= d.n_positions and d.n_vertices == 6680   # split at UV seams (6680 'vt' records)
     ext = d.positions_m.max(0) - d.positions_m.min(0)
     assert 0.15 < ext.max() < 0.5                                    # a head in metres
-    assert texture_from_mtl(_james() / "james.obj").name == "james.jpg"
+    assert texture_from_mtl(james_dir / "james.obj").name == "james.jpg"
 
 
 @pytest.mark.render

@@ -137,3 +137,21 @@ def test_relative_composer_takes_the_intensity_pulse():
     np.testing.assert_allclose(lin1, lin0 * (1 + 2.0 * r * mask[..., None] * p), rtol=2e-5, atol=2e-6)
     with pytest.raises(SkinrenderError, match=">= 0"):
         RelativeComposer(mask, r, scale=-1.0)
+
+
+def test_amplitudes_bounded_to_real_pulses():
+    """--green-pp-percent in (0, MAX_GREEN_PP_PERCENT]; --gamma at most MAX_CHANGE_CODE_VALUES on any channel."""
+    from skinrender.post.compose import MAX_CHANGE_CODE_VALUES, MAX_GREEN_PP_PERCENT, check_gamma, photo_amplitude
+
+    w = color.PAPER_WEIGHTS
+    a = photo_amplitude(w, 3.4, 140.0, green_pp_percent=MAX_GREEN_PP_PERCENT)
+    assert a.green_pp_percent == pytest.approx(MAX_GREEN_PP_PERCENT)
+    for p in (MAX_GREEN_PP_PERCENT * 1.01, 1e9, float("inf")):
+        with pytest.raises(SkinrenderError, match="--green-pp-percent"):
+            photo_amplitude(w, 3.4, 140.0, green_pp_percent=p)
+    g_max = MAX_CHANGE_CODE_VALUES / (max(w) * 3.4)
+    assert check_gamma(0.99 * g_max, w, 3.4) == pytest.approx(0.99 * g_max)
+    for g in (1.01 * g_max, 1e30):
+        with pytest.raises(SkinrenderError, match="--gamma"):
+            photo_amplitude(w, 3.4, 140.0, gamma=g)
+    assert photo_amplitude(w, 3.4, 140.0, gamma=5 * PAPER_GAMMA).gamma == 5 * PAPER_GAMMA  # the paper's Fig. 1/2

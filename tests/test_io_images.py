@@ -49,8 +49,18 @@ def test_read_image_array_keeps_16_bits_and_rgb_order(tmp_path):
     with pytest.raises(SkinrenderError, match="texture .* not found"):
         read_image_array(tmp_path / "none.png", "texture")
     (tmp_path / "junk.jpg").write_bytes(b"not a jpeg")
-    with pytest.raises(SkinrenderError, match="cannot read image"):
+    with pytest.raises(SkinrenderError, match=r"junk.jpg' is not a readable image \(it holds text, not JPG data\)"):
         read_image_array(tmp_path / "junk.jpg")
+
+
+@pytest.mark.parametrize("content, why", [(b"", "the file is empty"), (b"this is not a picture", "it holds text"),
+                                          (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00", "does not decode as PNG")])
+def test_an_undecodable_image_is_named_and_explained(tmp_path, content, why):
+    (tmp_path / "text.png").write_bytes(content)
+    with pytest.raises(SkinrenderError) as e:
+        read_image_array(tmp_path / "text.png")
+    msg = str(e.value)
+    assert "text.png' is not a readable image (" in msg and why in msg and "stack" not in msg and "\n" not in msg
 
 
 def test_linear_exr_photo_is_encoded_and_animatable(tmp_path):

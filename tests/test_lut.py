@@ -120,6 +120,27 @@ def test_save_load_roundtrip_and_stale_rebuild(fast_lut, tmp_path):
         load_lut(tmp_path / "junk.npz", build_if_missing=False)
 
 
+@pytest.mark.parametrize("cut", ["empty", "half", "damaged"])
+def test_truncated_or_corrupt_cache_is_rebuilt_with_a_warning(fast_lut, monkeypatch, tmp_path, cut):
+    monkeypatch.setenv("SKINRENDER_CACHE", str(tmp_path))
+    _, lut = fast_lut
+    path = default_lut_path(fast=True)
+    good = lut.save(path).read_bytes()
+    bad = {"empty": b"", "half": good[: len(good) // 2],
+           "damaged": good[:200] + bytes(b ^ 0xFF for b in good[200:1200]) + good[1200:]}[cut]
+    path.write_bytes(bad)
+    with pytest.raises(SkinrenderError, match="cannot read the skin look-up table"):   # EOFError, BadZipFile, zlib
+        SkinLUT.load(path)
+    with pytest.raises(SkinrenderError, match="build-lut"):
+        load_lut(path, build_if_missing=False)
+    with pytest.warns(UserWarning, match="truncated or corrupt .*rebuilding it now") as record:
+        rebuilt = load_lut(path)
+    assert len(record) == 1 and "\n" not in str(record[0].message)
+    assert rebuilt.params["grid"] == "fast"                    # the cached fast table is rebuilt as a fast one
+    np.testing.assert_array_equal(rebuilt.reflectance, lut.reflectance)
+    np.testing.assert_array_equal(SkinLUT.load(path).reflectance, lut.reflectance)
+
+
 def test_default_path_follows_environment(monkeypatch, tmp_path):
     monkeypatch.setenv("SKINRENDER_CACHE", str(tmp_path))
     p = default_lut_path()

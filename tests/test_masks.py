@@ -103,8 +103,10 @@ def test_no_face_in_noise_or_flat_images(kind):
     rng = np.random.default_rng(7)
     img = rng.random((240, 320, 3), dtype=np.float32) if kind == "noise" else np.full((240, 320, 3), 0.5, np.float32)
     assert F.detect_faces(img) == []
-    with pytest.raises(NoFaceError, match="--mask uniform"):
+    with pytest.raises(NoFaceError, match="visible frontal face") as info:   # the library names no CLI option
         F.detect_face(img, name=f"the {kind} image")
+    assert "--" not in str(info.value) and info.value.what == f"no face found in the {kind} image"
+    assert str(info.value.with_hint("use --method uniform")).endswith("image; use --method uniform")
 
 
 def test_no_face_error_from_masks_on_flat_grey():
@@ -388,3 +390,22 @@ def test_skin_mask_survives_jpeg(astronaut, tmp_path):
     assert m_jpg.sum() > 0.7 * m_png.sum()
     learned, _ = M.learned_mask(jpg)
     assert learned.mean() > 0.005
+
+
+@pytest.mark.parametrize("values, match", [(0.0, "no value above zero"), (float("nan"), "NaN")])
+def test_empty_or_nan_mask_file_is_refused(tmp_path, values, match):
+    p = tmp_path / "m.npy"
+    np.save(p, np.full((32, 40), values))
+    with pytest.raises(SkinrenderError, match=match):
+        M.make_mask(str(p), np.full((32, 40, 3), 0.5, np.float32))
+
+
+def test_check_mask():
+    m = np.zeros((4, 5), np.float32)
+    with pytest.raises(SkinrenderError, match="zero everywhere"):
+        M.check_mask(m, "the skin mask")
+    m[1, 2] = 0.5
+    assert M.check_mask(m).dtype == np.float32
+    m[0, 0] = np.nan
+    with pytest.raises(SkinrenderError, match="finite"):
+        M.check_mask(m)

@@ -45,3 +45,34 @@ def test_original_clip_has_low_signal_quality(clips):
     assert r["sqi"] < LOW_SQI, r
     animated = observe_video(clips[("proposed", 90)])
     assert animated["sqi"] > 2 * r["sqi"], (animated, r)
+
+
+@pytest.mark.parametrize("case, match", [
+    ("malformed", "not valid JSON"), ("empty", "not valid JSON"), ("no_fps", "no frame rate"),
+    ("fps0", "finite number > 0"), ("fps_nan", "finite number > 0"), ("mixed", "one size"), ("zero_byte", "frame_00001.png"),
+    ("grey", "RGB"), ("none", "no frame_"),
+])
+def test_frame_folders_refused_before_the_network(tmp_path, case, match):
+    """A frame folder's sidecar and frames are checked; nothing is guessed (these fail before any model loads)."""
+    import json
+
+    import imageio.v3 as iio
+    import numpy as np
+
+    from skinrender.errors import SkinrenderError
+
+    d = tmp_path / case
+    d.mkdir()
+    sidecar = {"malformed": "{not json", "empty": "", "no_fps": "{}", "fps0": json.dumps({"fps": 0}),
+               "fps_nan": '{"fps": NaN}'}
+    if case != "none":
+        for i in range(3):
+            iio.imwrite(d / f"frame_{i:05d}.png", np.zeros((8, 8) if case == "grey" else (8, 8, 3), np.uint8))
+    if case in sidecar:
+        (d / "groundtruth.json").write_text(sidecar[case])
+    if case == "mixed":
+        iio.imwrite(d / "frame_00003.png", np.zeros((9, 8, 3), np.uint8))
+    if case == "zero_byte":
+        (d / "frame_00001.png").write_bytes(b"")
+    with pytest.raises(SkinrenderError, match=match):
+        observe_video(d)

@@ -341,8 +341,10 @@ def test_recorded_pulse_retime_70_to_100(tmp_path):
     src = P.data_pulse(t_rec, 70.0)
     csv_path = _write_csv(tmp_path / "rec.csv", t_rec, 500 + 40 * src.value)
     t = P.frame_times(20.0, 30.0)
-    p = P.recorded_pulse(csv_path, t, heart_rate_bpm=100.0)
+    with pytest.warns(UserWarning, match="retiming it to 100 BPM"):    # 1.43x: more than RETIME_WARN_FACTOR
+        p = P.recorded_pulse(csv_path, t, heart_rate_bpm=100.0)
     assert p.kind == "recorded" and p.heart_rate_bpm == 100.0
+    assert p.params["recording_rate_bpm_wide_band"] == pytest.approx(70.0, abs=0.5)
     assert P.estimate_heart_rate_bpm(t, p.value) == pytest.approx(100.0, abs=1.0)
     assert np.std(p.value) == pytest.approx(1.0, abs=0.05)
     assert p.params["recording_rate_bpm_beats"] == pytest.approx(70.0, abs=0.5)
@@ -449,6 +451,92 @@ def test_bad_csv(tmp_path, case, match):
             f"{a},{math.sin(2 * math.pi * 0.5 * a)}" for a in tt))  # 30 BPM
     with pytest.raises(SkinrenderError, match=match):
         P.recorded_pulse(path, P.frame_times(5.0, 30.0))
+
+
+def _sine_csv(path, bpm, seconds=10.0, rate_hz=50.0, gap_at_s=None, gap_s=30.0):
+    t = np.arange(0.0, seconds, 1.0 / rate_hz)
+    if gap_at_s is not None:
+        t = np.concatenate([t[t < gap_at_s], t[t >= gap_at_s] + gap_s])
+    return _write_csv(path, t, np.sin(2 * np.pi * bpm / 60.0 * t))
+
+
+@pytest.mark.parametrize("bpm", [300.0, 200.0, 25.0])
+def test_recording_outside_the_range_is_measured_not_folded(tmp_path, bpm):
+    """A 300 BPM recording read in the 40-180 BPM band looks like 150 BPM (its subharmonic): the wide band finds it."""
+    path = _sine_csv(tmp_path / "r.csv", bpm, seconds=20.0)
+    with pytest.raises(SkinrenderError, match=f"beats at {bpm:.1f} BPM"):
+        P.recorded_pulse(path, P.frame_times(5.0, 30.0), heart_rate_bpm=72.0)
+
+
+def test_recording_rate_in_band_with_harmonics(tmp_path):
+    """The wide band does not mistake a pulse's 2nd harmonic (0.51 of the fundamental) for its rate."""
+    t = np.arange(0.0, 20.0, 0.02)
+    path = _write_csv(tmp_path / "r.csv", t, P.data_pulse(t, 170.0).value)
+    p = P.recorded_pulse(path, P.frame_times(5.0, 30.0))
+    assert p.heart_rate_bpm == pytest.approx(170.0, abs=1.0)
+    assert p.params["recording_rate_bpm_wide_band"] == pytest.approx(170.0, abs=1.0)
+
+
+@pytest.mark.parametrize("gap_s, refused", [(30.0, True), (0.2, True), (0.1, False)])
+def test_recording_gaps(tmp_path, gap_s, refused):
+    path = _sine_csv(tmp_path / "g.csv", 70.0, seconds=20.0, gap_at_s=5.0, gap_s=gap_s)
+    if refused:
+        with pytest.raises(SkinrenderError, match="gap of"):
+            P.recorded_pulse(path, P.frame_times(5.0, 30.0))
+    else:  # one dropped sample at 50 Hz (0.12 s): interpolated
+        assert P.recorded_pulse(path, P.frame_times(5.0, 30.0)).kind == "recorded"
+
+
+def test_small_retiming_is_not_warned(tmp_path, recwarn):
+    path = _sine_csv(tmp_path / "r.csv", 70.0, seconds=20.0)
+    P.recorded_pulse(path, P.frame_times(5.0, 30.0), heart_rate_bpm=75.0)
+    assert not [w for w in recwarn if "retiming" in str(w.message)]
+
+
+# --------------------------------------------------------------------------- sampling and length
+@pytest.mark.parametrize("bpm, fps, ok", [
+    (180, 12.01, True), (180, 12.0, False), (180, 4, False), (72, 4.81, True), (72, 4.8, False), (40, 30, True),
+])
+def test_nyquist_rule(bpm, fps, ok):
+    """2 x 2 x f_HR < fps: the pulse's 2nd harmonic below fps / 2."""
+    if ok:
+        assert P.check_sampling(bpm, fps) == bpm
+    else:
+        with pytest.raises(SkinrenderError, match="Nyquist"):
+            P.check_sampling(bpm, fps)
+
+
+def test_nyquist_rule_matches_the_template():
+    """The rule's reason: the template's 2nd harmonic is 0.51 of the fundamental, larger than any above it but
+    the 3rd, whose alias stays above the fundamental when the 2nd is below Nyquist."""
+    u = (np.arange(4096) + 0.5) / 4096
+    c = np.abs(np.fft.rfft(P.template(u)))[1:6]
+    assert c[1] / c[0] == pytest.approx(0.51, abs=0.01)
+    assert P.NYQUIST_HARMONIC == 2
+    # aliasing at 4 fps: a 180 BPM data pulse sampled there shows 60 BPM
+    t = P.frame_times(60.0, 4.0)
+    alias = P.data_pulse(np.arange(0.0, 60.0, 1 / 4.0), 180.0).value
+    amp = np.abs(np.fft.rfft(alias - alias.mean()))
+    assert np.fft.rfftfreq(len(t), 1 / 4.0)[np.argmax(amp)] * 60 == pytest.approx(60.0, abs=1.0)
+
+
+@pytest.mark.parametrize("value, match", [(float("nan"), "--bpm"), (500, "--bpm"), (20, "40")])
+def test_sampling_rate_range_names_the_option(value, match):
+    with pytest.raises(SkinrenderError, match=match):
+        P.check_sampling(value, 30.0)
+    with pytest.raises(SkinrenderError, match="--fps"):
+        P.check_sampling(72, float("nan"))
+
+
+def test_clip_length_bounds():
+    assert P.clip_frame_count(10, 30) == 300 == len(P.frame_times(10, 30))
+    with pytest.raises(SkinrenderError, match="--duration"):
+        P.clip_frame_count(1e9, 10)
+    with pytest.raises(SkinrenderError, match="--fps"):
+        P.clip_frame_count(10, float("inf"))
+    assert P.check_frame_count(P.MAX_FRAMES) == P.MAX_FRAMES
+    with pytest.raises(SkinrenderError, match="--frames"):
+        P.check_frame_count(P.MAX_FRAMES + 1)
 
 
 def test_recorded_target_rate_validated(tmp_path):

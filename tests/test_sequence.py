@@ -101,6 +101,7 @@ class Stop(KeyboardInterrupt):
 
 
 def test_resume_after_interrupt(mi, tmp_path):
+    from skinrender.io.outputs import MANIFEST, manifest_files
     from skinrender.render.sequence import render_sequence
 
     pulse, out, n, k = sine(8), tmp_path / "seq", 8, 3
@@ -135,7 +136,8 @@ def test_resume_after_interrupt(mi, tmp_path):
         render_sequence(diffuse_scene(mi), out, pulse, spp=4, seed=2, mode="exact", keys=DRIVE, progress=False)
     render_sequence(diffuse_scene(mi), out, sine(2), spp=4, seed=2, mode="exact", keys=DRIVE, progress=False,
                     overwrite=True)
-    assert sorted(p.name for p in out.iterdir()) == ["frame_00000.exr", "frame_00001.exr", "sequence.json"]
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "frame_00000.exr", "frame_00001.exr", "sequence.json"]
+    assert sorted(manifest_files(out)) == ["frame_00000.exr", "frame_00001.exr", "sequence.json"]
 
 
 # --------------------------------------------------------------------------- correlated rendering

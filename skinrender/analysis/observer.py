@@ -27,7 +27,7 @@ import numpy as np
 
 from skinrender.errors import SkinrenderError
 
-__all__ = ["DEFAULT_OBSERVER", "observe_frames", "observe_video", "OBSERVER_MODELS"]
+__all__ = ["DEFAULT_OBSERVER", "FOLDER_DEFAULT_FPS", "observe_frames", "observe_video", "OBSERVER_MODELS"]
 
 DEFAULT_OBSERVER = "EfficientPhys.rlap"
 OBSERVER_MODELS = ("FacePhys.rlap", "PhysNet.rlap", "PhysNet.pure", "EfficientPhys.rlap", "TSCAN.rlap", "PhysFormer.rlap")

@@ -19,7 +19,6 @@ import numpy as np
 
 from skinrender.colorimetry import DEFAULT_ILLUMINANTS, DEFAULT_SENSORS
 from skinrender.datasets.published import PAPER_SIGNAL_STRENGTHS, PAPER_WEIGHTS, PBV_DE_HAAN_2014
-from skinrender.errors import SkinrenderError
 from skinrender.optics.layers import FITZPATRICK_MELANIN
 from skinrender.optics.skin_colour import SKIN_TYPES, get_lut, pulsatile_colour
 
@@ -135,17 +134,11 @@ def _hold_break_text(rows: list[dict], threshold: float = HOLD_ANGLE_DEG) -> str
     return "\n".join(out) + "\n"
 
 
-def _plots(out: Path, lut, kwargs: dict) -> list[str]:
-    import matplotlib
+_RGB_COLOURS = ["tab:red", "tab:green", "tab:blue"]
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    names = []
-    colours = plt.cm.copper_r(np.linspace(0.15, 0.95, len(SKIN_TYPES)))
-    res = {t: pulsatile_colour(t, lut=lut, **kwargs) for t in SKIN_TYPES}
-
-    # 1. spectra with and without the pulse
+def _plot_spectra(out: Path, plt, res: dict, colours) -> None:
+    """Reflectance spectra per skin type, steady and at the pulse peak, and their relative change."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 7), sharex=True)
     for t, col in zip(SKIN_TYPES, colours):
         sp = res[t]["spectra"]
@@ -165,16 +158,17 @@ def _plots(out: Path, lut, kwargs: dict) -> list[str]:
     fig.tight_layout()
     fig.savefig(out / "spectra.png", dpi=110)
     plt.close(fig)
-    names.append("spectra.png")
 
-    # 2. weight vectors per skin type vs the paper's
+
+def _plot_weights(out: Path, plt, res: dict) -> None:
+    """Additive weights and relative signatures per skin type against the paper's and PBV."""
+    r = res[SKIN_TYPES[0]]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
     labels = list(SKIN_TYPES) + ["paper"]
     x = np.arange(len(labels))
-    rgb_cols = ["tab:red", "tab:green", "tab:blue"]
     for c in range(3):
         add = [res[t]["linear"]["additive_weights"][c] for t in SKIN_TYPES] + [PAPER_WEIGHTS[c]]
-        ax1.bar(x + (c - 1) * 0.27, add, 0.27, color=rgb_cols[c], label="RGB"[c])
+        ax1.bar(x + (c - 1) * 0.27, add, 0.27, color=_RGB_COLOURS[c], label="RGB"[c])
     ax1.set_xticks(x, labels)
     ax1.set_title("additive weights dC/ΣdC (linear) vs paper 0.23/0.41/0.36")
     ax1.legend(fontsize=8)
@@ -187,7 +181,7 @@ def _plots(out: Path, lut, kwargs: dict) -> list[str]:
             rel = np.asarray(res[t]["linear"]["relative_unit"])
             vals.append(np.sign(rel.sum()) * rel[c])
         vals += [PAPER_SIGNAL_STRENGTHS[c], pbv[c]]
-        ax2.bar(x2 + (c - 1) * 0.27, vals, 0.27, color=rgb_cols[c], label="RGB"[c])
+        ax2.bar(x2 + (c - 1) * 0.27, vals, 0.27, color=_RGB_COLOURS[c], label="RGB"[c])
     ax2.set_xticks(x2, labels2)
     ax2.set_title("relative signature (dC/C0 unit vector, polarity removed)")
     for ax in (ax1, ax2):
@@ -196,17 +190,19 @@ def _plots(out: Path, lut, kwargs: dict) -> list[str]:
     fig.tight_layout()
     fig.savefig(out / "weights.png", dpi=110)
     plt.close(fig)
-    names.append("weights.png")
 
-    # 3. amplitude falling with melanin
+
+def _plot_amplitude(out: Path, plt, res: dict, lut, kwargs: dict) -> None:
+    """The pulse amplitude (linear percent and 8-bit codes) against melanin."""
+    r = res[SKIN_TYPES[0]]
     mel = np.linspace(float(lut.melanin_fraction[0]), float(lut.melanin_fraction[-1]), 41)
     amps = np.array([pulsatile_colour(m, lut=lut, **kwargs)["linear"]["amplitude_percent"] for m in mel])
     codes = np.array([pulsatile_colour(m, lut=lut, exposure=1.0, **kwargs)["encoded"]["code_values_8bit"]
                       for m in mel])
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
     for c in range(3):
-        ax1.plot(mel, amps[:, c], color=rgb_cols[c], label="RGB"[c])
-        ax2.plot(mel, codes[:, c], color=rgb_cols[c], label="RGB"[c])
+        ax1.plot(mel, amps[:, c], color=_RGB_COLOURS[c], label="RGB"[c])
+        ax2.plot(mel, codes[:, c], color=_RGB_COLOURS[c], label="RGB"[c])
     for t in SKIN_TYPES:
         for ax in (ax1, ax2):
             ax.axvline(FITZPATRICK_MELANIN[t], color="0.8", lw=0.6)
@@ -223,8 +219,21 @@ def _plots(out: Path, lut, kwargs: dict) -> list[str]:
     fig.tight_layout()
     fig.savefig(out / "amplitude.png", dpi=110)
     plt.close(fig)
-    names.append("amplitude.png")
-    return names
+
+
+def _plots(out: Path, lut, kwargs: dict) -> list[str]:
+    """The report's three figures (spectra.png, weights.png, amplitude.png); returns their names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = plt.cm.copper_r(np.linspace(0.15, 0.95, len(SKIN_TYPES)))
+    res = {t: pulsatile_colour(t, lut=lut, **kwargs) for t in SKIN_TYPES}
+    _plot_spectra(out, plt, res, colours)
+    _plot_weights(out, plt, res)
+    _plot_amplitude(out, plt, res, lut, kwargs)
+    return ["spectra.png", "weights.png", "amplitude.png"]
 
 
 def write_report(out_dir, *, lut=None, overwrite: bool = False, skin_types=SKIN_TYPES,
@@ -237,17 +246,14 @@ def write_report(out_dir, *, lut=None, overwrite: bool = False, skin_types=SKIN_
     sensor.  ``kwargs`` go to :func:`pulsatile_colour`.  Returns ``{"dir", "files", "rows"}``.
     """
     from skinrender.io.atomic import atomic_dir, write_json_atomic
+    from skinrender.io.outputs import output_lock, prepare_output
 
+    out_dir = prepare_output(out_dir, overwrite=overwrite)    # before the table is built (skinrender.io.outputs)
     lut = get_lut(lut)
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not overwrite:
-        raise SkinrenderError(f"output '{out_dir}' already exists; choose another folder or pass --overwrite")
-    if not out_dir.parent.exists():
-        raise SkinrenderError(f"the folder '{out_dir.parent}' for '{out_dir}' does not exist; create it first")
     rows = table(skin_types, illuminants, sensors, lut=lut, **kwargs)
     main = [r for r in rows if r["sensor"] == "srgb"]
     r0 = rows[0]
-    with atomic_dir(out_dir, overwrite=overwrite) as tmp:
+    with output_lock(out_dir), atomic_dir(out_dir, overwrite=overwrite) as tmp:
         plots = _plots(tmp, lut, {k: v for k, v in kwargs.items() if k not in ("illuminant", "sensor")})
         slim = [{k: v for k, v in r.items() if k != "spectra"} for r in rows]
         write_json_atomic(tmp / "table.json", slim)

@@ -3,7 +3,8 @@
 The schema is ``assets_schema/avatar_bundle.schema.json`` (JSON Schema draft 2020-12).  Validation
 (:func:`validate_bundle`) runs in two stages and reports **every** problem with its JSON path:
 
-1. the schema, with ``jsonschema.Draft202012Validator`` (all errors, not just the first);
+1. the schema, with ``jsonschema.Draft202012Validator`` (all errors, not just the first), each worded for
+   people from the failed keyword (:func:`_schema_error_message`; no schema text in a message);
 2. the content, when the schema passed:
 
    * every path stays inside the bundle's folder after resolving symlinks, and names a file;
@@ -14,7 +15,9 @@ The schema is ``assets_schema/avatar_bundle.schema.json`` (JSON Schema draft 202
      ``k in -4..2``, on both axes (``size == round(texture_size * 2^k)``).
 
 A bundle is usable when no problem has severity ``error``; ``skinrender validate-asset`` exits 0
-then, else 2.
+then, else 2.  A file that cannot be read or parsed (missing, a symlink loop, a name too long for the
+file system, JSON nested too deeply or holding a number too long for Python) is one problem at ``$``,
+never an exception; so is a content path that cannot be looked up (a NUL byte, a loop, a name too long).
 
 >>> import json, tempfile, pathlib
 >>> d = pathlib.Path(tempfile.mkdtemp())
@@ -26,20 +29,25 @@ then, else 2.
 
 from __future__ import annotations
 
+import errno
 import functools
 import json
 import os
+import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from skinrender.errors import SkinrenderError
+from skinrender.io.images import read_grey_image, read_image_array
 from skinrender.avatar.mesh import LENGTH_UNIT_M, MESH_SUFFIXES, MeshData, load_mesh
 
 __all__ = ["SCHEMA_VERSION", "MAP_NAMES", "MAP_RATIO_EXPONENTS", "TEXTURE_SIDE_RANGE", "schema_path",
            "load_schema", "Problem", "Report", "Bundle", "validate_bundle", "validate_bundle_data",
-           "load_bundle", "make_bundle", "read_texture", "read_map", "texture_from_mtl", "guess_length_unit"]
+           "load_bundle", "map_file_name", "holding_bundle_lock", "check_new_maps", "write_bundle_maps", "make_bundle", "read_texture",
+           "read_map", "texture_from_mtl", "guess_length_unit"]
 
 SCHEMA_VERSION = "1.0"
 SCHEMA_FILE = "avatar_bundle.schema.json"
@@ -116,67 +124,53 @@ class Report:
 # --------------------------------------------------------------------------- file readers
 
 def read_texture(path: str | os.PathLike) -> np.ndarray:
-    """Decode an sRGB texture to ``H x W x C`` (C = 3 or 4, RGB order), uint8 or uint16 (OpenCV:
-    Pillow would reduce 16-bit RGB to 8 bits).  Raises :class:`SkinrenderError` when unreadable."""
-    import cv2
-
-    p = Path(path)
-    if not p.is_file():
-        raise SkinrenderError(f"texture '{p}' not found")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise SkinrenderError(f"could not decode texture '{p}'; use an 8- or 16-bit PNG, JPEG or TIFF")
-    if img.ndim == 3 and img.shape[2] == 3:
-        img = img[..., ::-1]
-    elif img.ndim == 3 and img.shape[2] == 4:
-        img = img[..., [2, 1, 0, 3]]
-    return np.ascontiguousarray(img)
+    """Decode an sRGB texture to ``H x W x C`` (C = 3 or 4, RGB order) at its stored depth, uint8 or uint16
+    (:func:`skinrender.io.images.read_image_array`).  Raises :class:`SkinrenderError` when unreadable."""
+    return read_image_array(path, "texture")
 
 
 def read_map(path: str | os.PathLike, channel: str | None = None) -> np.ndarray:
     """A map as float32 ``H x W``: an EXR channel (``channel``, else the only one, else ``Y``) or a
-    greyscale 8/16-bit PNG scaled to [0, 1]."""
-    p = Path(path)
-    if not p.is_file():
-        raise SkinrenderError(f"map '{p}' not found")
-    if p.suffix.lower() == ".exr":
-        from skinrender.io.exr import read_exr
-
-        chans, _ = read_exr(p)
-        if channel is None:
-            if len(chans) == 1:
-                channel = next(iter(chans))
-            elif "Y" in chans:
-                channel = "Y"
-            else:
-                raise SkinrenderError(f"map '{p}' has channels {sorted(chans)}; name one with \"channel\"")
-        if channel not in chans:
-            raise SkinrenderError(f"map '{p}' has no channel '{channel}' (it has {sorted(chans)})")
-        return np.asarray(chans[channel], dtype=np.float32)
-    if p.suffix.lower() == ".png":
-        import cv2
-
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise SkinrenderError(f"could not decode map '{p}'")
-        if img.ndim != 2:
-            raise SkinrenderError(f"map '{p}' must be a one-channel (greyscale) PNG, it has {img.shape[2]} channels")
-        scale = 65535.0 if img.dtype == np.uint16 else 255.0
-        return (img.astype(np.float32) / scale).astype(np.float32)
-    raise SkinrenderError(f"map '{p}' must be EXR or PNG")
+    greyscale 8/16-bit PNG scaled to [0, 1] (:func:`skinrender.io.images.read_grey_image`, colour refused)."""
+    return read_grey_image(path, "map", channel=channel, luma=False)
 
 
 # --------------------------------------------------------------------------- validation
 
+def _quote(text: str, limit: int = 80) -> str:
+    """``text`` quoted for a message (control characters escaped), shortened to about ``limit`` characters."""
+    r = repr(str(text))
+    return r if len(r) <= limit else r[: limit - 4] + "...'"
+
+
+def _path_trouble(exc: BaseException) -> str:
+    """Why a path cannot be looked up (a symlink loop, a name too long, a NUL byte, ...) and what to do."""
+    code = getattr(exc, "errno", None)
+    if code == errno.ELOOP or isinstance(exc, RuntimeError):   # Python 3.11's Path.resolve: RuntimeError for a loop
+        return "a symbolic link in it points back to itself (a loop); replace the link by the file it should name"
+    if code == errno.ENAMETOOLONG:
+        return "a name in it is too long for the file system; rename the file with a shorter name"
+    if isinstance(exc, ValueError):                              # "embedded null byte"
+        return "it contains a NUL byte; rename the file without one"
+    return f"{getattr(exc, 'strerror', None) or exc}; check the path and its permissions"
+
+
 def _inside(folder: Path, rel: str) -> tuple[Path | None, str | None]:
-    """Resolve ``rel`` against ``folder``; (path, None) when it stays inside, else (None, why)."""
+    """Resolve ``rel`` against ``folder``; (path, None) when it stays inside and can be looked up, else (None, why)."""
+    if any(ord(c) < 32 for c in rel):
+        return None, (f"{_quote(rel)} contains a control character (a NUL byte, a tab or a line break); rename "
+                      "the file without it and fix the path")
     if os.path.isabs(rel) or rel.startswith(("/", "\\")) or (len(rel) > 1 and rel[1] == ":"):
-        return None, f"'{rel}' is an absolute path; use a path relative to the bundle's folder"
-    root = folder.resolve()
-    p = (folder / rel).resolve()
+        return None, f"{_quote(rel)} is an absolute path; use a path relative to the bundle's folder"
+    try:
+        root = folder.resolve()
+        p = (folder / rel).resolve()
+        p.is_file()                     # raises for a name too long for the file system
+    except (OSError, RuntimeError, ValueError) as exc:
+        return None, f"{_quote(rel)} cannot be looked up: {_path_trouble(exc)}"
     if p != root and root not in p.parents:
-        return None, (f"'{rel}' resolves to '{p}', outside the bundle's folder '{root}' (a '..' or a symlink "
-                      "leading out); put the file inside the folder")
+        return None, (f"{_quote(rel)} resolves to '{p}', outside the bundle's folder '{root}' (a '..' or a "
+                      "symlink leading out); put the file inside the folder")
     return p, None
 
 
@@ -190,6 +184,75 @@ def _check_map_size(shape, tex_shape) -> bool:
     return False
 
 
+#: How each rule of the schema's ``relative_path`` (``$defs``) is broken, by its ``pattern``.
+_PATH_RULE_WORDS = {
+    "^/": "is an absolute path",
+    "^[A-Za-z]:": "starts with a drive letter",
+    "\\\\": "contains a backslash (use '/' between folders)",
+    "(^|/)\\.\\.(/|$)": "has a '..' component",
+}
+
+_JSON_TYPE_WORDS = {"object": "an object ({...})", "array": "a list ([...])", "string": "a string (text in quotes)",
+                    "number": "a number", "integer": "a whole number", "boolean": "true or false", "null": "null"}
+
+
+def _json_type(value) -> str:
+    for name, kinds in (("boolean", bool), ("object", dict), ("array", list), ("string", str),
+                        ("number", (int, float)), ("null", type(None))):
+        if isinstance(value, kinds):
+            return _JSON_TYPE_WORDS[name]
+    return type(value).__name__
+
+
+def _path_rule_message(value, rules: dict) -> str:
+    """The words for a ``relative_path`` broken by ``value``: which of the ``anyOf`` patterns it matches."""
+    broken = [_PATH_RULE_WORDS.get(r.get("pattern"), f"matches {r.get('pattern')!r}") for r in rules.get("anyOf", [])
+              if isinstance(value, str) and "pattern" in r and re.search(r["pattern"], value)]
+    return (f"path must stay inside the bundle folder (no '..', no absolute path, no drive letter, no backslash): "
+            f"{_quote(value)} {' and '.join(broken) or 'breaks that rule'}; give it relative to the folder that "
+            "holds the bundle file, with '/' between folders")
+
+
+def _schema_error_message(error) -> str:
+    """A sentence for people for one ``jsonschema.ValidationError`` of the bundle schema (no schema dump).
+
+    The wording follows the failed keyword (``error.validator``): a broken ``relative_path`` says which path
+    rule is broken, ``required``/``additionalProperties`` name the entries, ``enum``/``type``/``pattern`` say
+    what is accepted; any other keyword falls back to jsonschema's own message, shortened.
+    """
+    kind, rule, value, schema = error.validator, error.validator_value, error.instance, error.schema
+    if kind == "not" and schema == load_schema()["$defs"]["relative_path"]:
+        return _path_rule_message(value, rule)
+    if kind == "required" and isinstance(value, dict):
+        missing = [k for k in rule if k not in value]
+        one = len(missing) == 1
+        return f"missing required entr{'y' if one else 'ies'} {', '.join(map(repr, missing))}; add {'it' if one else 'them'}"
+    if kind == "additionalProperties" and isinstance(value, dict):
+        known = sorted((schema.get("properties") or {}))
+        extra = sorted(k for k in value if k not in known)
+        return (f"unknown entr{'y' if len(extra) == 1 else 'ies'} {', '.join(_quote(k, 40) for k in extra)}; "
+                f"check the spelling (allowed here: {', '.join(known)})")
+    if kind == "enum":
+        got = _quote(value) if isinstance(value, str) else _json_type(value)
+        return f"{got} is not one of {', '.join(map(str, rule))}; choose one of those"
+    if kind == "const":
+        return f"must be {rule!r} (got {_quote(value) if isinstance(value, str) else _json_type(value)})"
+    if kind == "type":
+        wanted = " or ".join(_JSON_TYPE_WORDS.get(t, t) for t in ([rule] if isinstance(rule, str) else rule))
+        return f"must be {wanted}, not {_json_type(value)}"
+    if kind == "minLength":
+        return "must not be empty" if rule == 1 else f"must have at least {rule} characters"
+    if kind == "maxLength":
+        return f"the text is {len(value)} characters long; at most {rule} are allowed: shorten it"
+    if kind == "pattern" and list(error.absolute_path) == ["schema_version"]:
+        return (f"{_quote(value)} is not a schema version this skinrender reads (1.x); write "
+                f"\"schema_version\": \"{SCHEMA_VERSION}\" if the bundle follows this schema")
+    if kind == "pattern":
+        what = schema.get("description", f"text matching {rule!r}")
+        return f"{_quote(value)} is not of the expected form: {what}"
+    return " ".join(str(error.message).split())[:200]
+
+
 def validate_bundle_data(data, folder: str | os.PathLike, report: Report | None = None,
                          *, check_content: bool = True) -> Report:
     """Validate a parsed bundle whose paths are relative to ``folder`` (see the module docstring)."""
@@ -198,13 +261,27 @@ def validate_bundle_data(data, folder: str | os.PathLike, report: Report | None 
     folder = Path(folder)
     report = report or Report(str(folder))
     validator = Draft202012Validator(load_schema())
-    errors = sorted(validator.iter_errors(data), key=lambda e: (list(e.absolute_path), e.message))
+    try:
+        errors = sorted(validator.iter_errors(data), key=lambda e: (list(map(str, e.absolute_path)), e.message))
+    except RecursionError:
+        report.add("$", "the bundle is nested too deeply to check; a bundle needs a few levels of objects: fix the file")
+        return report
+    seen = set()
     for e in errors:
-        report.add(e.json_path, f"schema: {e.message}")
+        message = f"schema: {_schema_error_message(e)}"
+        if (e.json_path, message) not in seen:     # one line per missing or unknown entry, not one per name
+            seen.add((e.json_path, message))
+            report.add(e.json_path, message)
     if errors or not check_content:
         return report
+    _check_mesh(data, folder, report)
+    tex_shape = _check_texture(data, folder, report)
+    _check_maps(data, folder, report, tex_shape)
+    return report
 
-    # --- mesh
+
+def _check_mesh(data: dict, folder: Path, report: Report) -> None:
+    """Content checks of ``$.mesh`` (module docstring): inside the folder, a mesh suffix, loads with trimesh."""
     mesh_rel = data["mesh"]["path"]
     mesh_p, why = _inside(folder, mesh_rel)
     if why:
@@ -227,7 +304,9 @@ def validate_bundle_data(data, folder: str | os.PathLike, report: Report | None 
             except SkinrenderError as exc:
                 report.add("$.mesh.path", str(exc))
 
-    # --- texture
+
+def _check_texture(data: dict, folder: Path, report: Report) -> tuple[int, int] | None:
+    """Content checks of ``$.texture`` (module docstring); returns the texture's ``(H, W)`` when it is usable."""
     tex_shape = None
     tex_rel = data["texture"]["path"]
     tex_p, why = _inside(folder, tex_rel)
@@ -261,8 +340,11 @@ def validate_bundle_data(data, folder: str | os.PathLike, report: Report | None 
             illuminant_name(ill)
         except SkinrenderError as exc:
             report.add("$.texture.capture_illuminant", str(exc))
+    return tex_shape
 
-    # --- maps
+
+def _check_maps(data: dict, folder: Path, report: Report, tex_shape: tuple[int, int] | None) -> None:
+    """Content checks of ``$.maps`` (module docstring); map sizes only when the texture's is known."""
     for name, spec in (data.get("maps") or {}).items():
         jp = f"$.maps.{name}"
         p, why = _inside(folder, spec["path"])
@@ -290,22 +372,41 @@ def validate_bundle_data(data, folder: str | os.PathLike, report: Report | None 
         if tex_shape is not None and not _check_map_size(arr.shape, tex_shape):
             report.add(jp, f"map '{spec['path']}' is {arr.shape[1]}x{arr.shape[0]} but the texture is "
                        f"{tex_shape[1]}x{tex_shape[0]}; a map must be the texture's size times 2^k, k = -4..2")
-    return report
 
 
 def validate_bundle(path: str | os.PathLike) -> Report:
     """Validate the bundle file ``path``; returns a :class:`Report` (never raises for bad content)."""
     p = Path(path)
-    report = Report(str(p))
-    if not p.is_file():
-        report.add("$", f"bundle file '{p}' not found")
-        return report
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        report.add("$", f"not valid JSON: {exc}")
+    report = Report(str(path))
+    data, why = _read_bundle_json(p)
+    if why:
+        report.add("$", why)
         return report
     return validate_bundle_data(data, p.parent, report)
+
+
+def _read_bundle_json(p: Path) -> tuple[object, str | None]:
+    """``(parsed JSON, None)``, or ``(None, why)`` for a file that cannot be looked up, read or parsed."""
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None, "the file does not exist; check the path"
+    except IsADirectoryError:
+        return None, "it is a folder; give the bundle's .json file"
+    except UnicodeDecodeError as exc:
+        return None, f"not UTF-8 text (byte {exc.start}); save the bundle as UTF-8 JSON"
+    except (OSError, RuntimeError, ValueError) as exc:
+        return None, f"the file cannot be read: {_path_trouble(exc)}"
+    try:
+        return json.loads(text), None
+    except json.JSONDecodeError as exc:
+        return None, f"not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}; fix the file"
+    except RecursionError:
+        return None, (f"the JSON is nested too deeply to read (lists or objects inside each other about "
+                      f"{sys.getrecursionlimit()} levels or more); a bundle needs a few levels: fix the file")
+    except ValueError:       # int() refuses numbers over sys.get_int_max_str_digits() digits (CVE-2020-10735)
+        return None, (f"the JSON holds a number with more than {sys.get_int_max_str_digits()} digits, which "
+                      "no bundle entry needs; fix the file")
 
 
 # --------------------------------------------------------------------------- loaded bundle
@@ -355,9 +456,8 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
     """Validate and load a bundle; raises :class:`SkinrenderError` listing every error."""
     report = validate_bundle(path)
     if not report.ok:
-        raise SkinrenderError(f"avatar bundle '{path}' is not usable:\n" +
-                              "\n".join(f"  {p}" for p in report.errors) +
-                              "\nfix these (run `skinrender validate-asset` to check again)")
+        raise SkinrenderError(f"avatar bundle '{path}' is not usable: " + "; ".join(map(str, report.errors)) +
+                              "; fix these (run `skinrender validate-asset` to check again)")
     p = Path(path)
     data = json.loads(p.read_text(encoding="utf-8"))
     folder = p.parent
@@ -366,6 +466,90 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
                   maps, data["mesh"]["length_unit"], data["mesh"]["up_axis"],
                   data["texture"].get("capture_illuminant", "D65"), data.get("fitzpatrick_type"),
                   report.warnings)
+
+
+# --------------------------------------------------------------------------- map outputs
+
+def map_file_name(bundle: Bundle, name: str) -> str:
+    """File name of the map ``name`` written next to a bundle: ``<bundle stem>.<name>.exr``."""
+    if name not in MAP_NAMES:
+        raise SkinrenderError(f"unknown map '{name}'; bundles have {', '.join(MAP_NAMES)}")
+    return f"{bundle.path.stem}.{name}.exr"
+
+
+def holding_bundle_lock(fn):
+    """Decorator: run ``fn(bundle, ...)`` (a bundle path or :class:`Bundle`) holding the output lock of the bundle
+    file, which it rewrites (:func:`skinrender.io.outputs.output_lock`: a second run on it fails at once)."""
+    @functools.wraps(fn)
+    def locked(bundle, *args, **kwargs):
+        from skinrender.io.outputs import output_lock
+
+        with output_lock(bundle.path if isinstance(bundle, Bundle) else Path(bundle)):
+            return fn(bundle, *args, **kwargs)
+    return locked
+
+
+def check_new_maps(bundle: Bundle, names, *, overwrite: bool = False) -> dict[str, Path]:
+    """The files the maps ``names`` will be written to (:func:`map_file_name`, in the bundle's folder).
+
+    Raises :class:`SkinrenderError` when one of them exists already, as a file or as a ``$.maps``
+    entry of the bundle, unless ``overwrite``.  A map file that skinrender wrote but the bundle does not name
+    (a run that failed between the file and the bundle, :func:`write_bundle_maps`) does not block a rerun.
+    Call it before the work that makes the maps.
+    """
+    from skinrender.io.outputs import owned_by_skinrender
+
+    targets = {}
+    for name in names:
+        p = bundle.folder / map_file_name(bundle, name)
+        named = name in (bundle.data.get("maps") or {})
+        orphan = not named and owned_by_skinrender(p)
+        if not overwrite and (named or (p.exists() and not orphan)):
+            raise SkinrenderError(f"map '{name}' already exists ({p.name} or $.maps.{name}); pass --overwrite "
+                                  "to replace it")
+        targets[name] = p
+    return targets
+
+
+def write_bundle_maps(bundle: Bundle, maps: dict, attrs: dict, provenance_key: str,
+                      provenance: dict) -> dict[str, Path]:
+    """Write maps next to a bundle and reference them from it; returns ``{name: path}``.
+
+    Each ``maps[name]`` (H, W) is written as the one-channel (``Y``) EXR :func:`map_file_name` with the
+    header attributes ``attrs[name]``.  Then the bundle JSON, read again from disk, gets
+    ``$.maps.<name> = {"path": <file name>, "channel": "Y"}`` for each map and
+    ``$.provenance.<provenance_key> = provenance``, and is rewritten atomically
+    (:func:`skinrender.io.atomic.write_json_atomic`), so it never names a map file that is not written.
+    Every map is written under a temporary name first and all are renamed together with the bundle's rewrite
+    (Ctrl-C waits for the renames), so a failed write leaves no map file behind; each map is recorded as
+    skinrender's (:func:`skinrender.io.outputs.record_output`), and so is the bundle when skinrender wrote it.
+    Existing files are replaced: check first with :func:`check_new_maps`.
+    """
+    from skinrender import interrupts
+    from skinrender.io.atomic import temporary_name, write_json_atomic
+    from skinrender.io.exr import write_exr
+    from skinrender.io.outputs import owned_by_skinrender, record_output
+
+    files = {name: bundle.folder / map_file_name(bundle, name) for name in maps}
+    tmps = {name: temporary_name(p) for name, p in files.items()}
+    try:
+        for name, values in maps.items():
+            write_exr(tmps[name], {"Y": values}, attrs[name])
+        data = json.loads(bundle.path.read_text(encoding="utf-8"))
+        data["maps"] = {**data.get("maps", {}), **{n: {"path": p.name, "channel": "Y"} for n, p in files.items()}}
+        data["provenance"] = {**data.get("provenance", {}), provenance_key: dict(provenance)}
+        bundle_ours = owned_by_skinrender(bundle.path)
+        with interrupts.deferred():
+            for name, p in files.items():
+                os.replace(tmps[name], p)
+                record_output(p)
+            write_json_atomic(bundle.path, data)
+            if bundle_ours:
+                record_output(bundle.path)
+    finally:
+        for t in tmps.values():
+            t.unlink(missing_ok=True)
+    return files
 
 
 # --------------------------------------------------------------------------- make-bundle
@@ -408,14 +592,22 @@ def make_bundle(mesh: str | os.PathLike, texture: str | os.PathLike | None = Non
     ``provenance.make_bundle``).  The bundle is validated before it is written; an existing ``out``
     is replaced only with ``overwrite``.
     """
-    from skinrender.io.atomic import check_output_path, write_json_atomic
+    from skinrender.io.atomic import write_json_atomic
+    from skinrender.io.outputs import output_lock, prepare_output, record_output
     from skinrender.avatar.mesh import load_trimesh
 
     mesh = Path(mesh)
     if not mesh.is_file():
-        raise SkinrenderError(f"mesh '{mesh}' not found")
-    out = Path(out) if out is not None else mesh.parent / f"{mesh.stem}.avatar.json"
-    check_output_path(out, overwrite)
+        raise SkinrenderError(f"mesh '{mesh}' not found; check the path")
+    out = _bundle_output(mesh, out)
+    prepare_output(out, overwrite=overwrite, inputs=[mesh], what="bundle")   # the output policy, skinrender.io.outputs
+    prov = {}
+    if length_unit is None:       # loads the mesh: an unreadable one is reported before the texture is looked for
+        tm = load_trimesh(mesh)
+        extent = float(np.max(tm.extents)) if len(tm.vertices) else 0.0
+        length_unit = guess_length_unit(extent)
+        prov["length_unit"] = (f"guessed: largest extent {extent:.4g} units reads as {extent * LENGTH_UNIT_M[length_unit]:.3g} m "
+                               f"in '{length_unit}'; set it with --length-unit if wrong")
     if texture is None:
         texture = texture_from_mtl(mesh) if mesh.suffix.lower() == ".obj" else None
         if texture is None:
@@ -430,13 +622,6 @@ def make_bundle(mesh: str | os.PathLike, texture: str | os.PathLike | None = Non
                                   "next to the scan (the default) or copy the scan's files into its folder")
         return Path(r).as_posix()
 
-    prov = {}
-    if length_unit is None:
-        tm = load_trimesh(mesh)
-        extent = float(np.max(tm.extents)) if len(tm.vertices) else 0.0
-        length_unit = guess_length_unit(extent)
-        prov["length_unit"] = (f"guessed: largest extent {extent:.4g} units reads as {extent * LENGTH_UNIT_M[length_unit]:.3g} m "
-                               f"in '{length_unit}'; set it with --length-unit if wrong")
     data = {"schema_version": SCHEMA_VERSION, "name": name or mesh.stem,
             "mesh": {"path": rel(mesh, "mesh"), "length_unit": length_unit, "up_axis": up_axis},
             "texture": {"path": rel(texture, "texture"), "color_space": "sRGB",
@@ -451,6 +636,26 @@ def make_bundle(mesh: str | os.PathLike, texture: str | os.PathLike | None = Non
         data["provenance"] = {"make_bundle": prov}
     report = validate_bundle_data(data, folder, Report(str(out)))
     if not report.ok:
-        raise SkinrenderError(f"the bundle for '{mesh}' would not be usable:\n" +
-                              "\n".join(f"  {p}" for p in report.errors))
-    return write_json_atomic(out, data)
+        raise SkinrenderError(f"the bundle for '{mesh}' would not be usable: " + "; ".join(map(str, report.errors)))
+    with output_lock(out):
+        prepare_output(out, overwrite=overwrite, inputs=[mesh], what="bundle")      # again, under the lock
+        write_json_atomic(out, data)
+        record_output(out)
+    return out
+
+
+def _bundle_output(mesh: Path, out: str | os.PathLike | None) -> Path:
+    """The bundle file to write: ``out``, or ``<mesh folder>/<mesh stem>.avatar.json``; a folder or a name
+    without ``.json`` is refused (the bundle is one JSON file next to the scan)."""
+    if out is None:
+        return mesh.parent / f"{mesh.stem}.avatar.json"
+    text = os.fspath(out)
+    p = Path(text)
+    if text.endswith(("/", os.sep)) or p.is_dir():
+        raise SkinrenderError(f"-o '{text}' is a folder; give the bundle's file name, e.g. "
+                              f"'{p / (mesh.stem + '.avatar.json')}' (it must lie where the mesh and texture are "
+                              "or above them)")
+    if p.suffix.lower() != ".json":
+        raise SkinrenderError(f"-o '{text}': a bundle is a JSON file; give a name ending in .json, e.g. "
+                              f"'{p.with_suffix('.avatar.json').name}'")
+    return p

@@ -62,6 +62,7 @@ import numpy as np
 from skinrender.colorimetry import BT709_LUMA, decode_srgb
 from skinrender.errors import SkinrenderError
 from skinrender.io.images import check_rgb_image
+from skinrender.avatar.bundle import holding_bundle_lock
 from skinrender.avatar.texture import nearest_fill
 
 __all__ = ["SKIN_CB_RANGE", "SKIN_CR_RANGE", "MIN_SKIN_LIGHTNESS", "CHI2_2DOF_99", "srgb_to_ycbcr",
@@ -432,6 +433,7 @@ _MAP_QUANTITIES = {"skin_mask": "skin mask, 1 = skin",
                    "blood": "dermal blood volume fraction"}
 
 
+@holding_bundle_lock
 def avatar_maps(bundle_path: str | os.PathLike, *, illuminant: str | None = None, overwrite: bool = False,
                 lut=None, scale: float = 1.0, shading: bool = True) -> dict:
     """Fit the maps of a bundle's texture, write them as EXR next to the bundle, reference them from it.

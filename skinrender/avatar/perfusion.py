@@ -65,6 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from skinrender.errors import SkinrenderError
+from skinrender.avatar.bundle import holding_bundle_lock
 from skinrender.avatar.texture import nearest_fill, sample_bilinear
 from skinrender.render.raycast import MeshRayCaster
 
@@ -381,6 +382,7 @@ def _learned_views(caster: RayCaster, views, frame, resolution: int, tex01: np.n
     return values, weights, view_info, pictures
 
 
+@holding_bundle_lock
 def bake_perfusion(bundle, *, views=DEFAULT_VIEWS_DEG, resolution: int = DEFAULT_VIEW_RESOLUTION,
                    overwrite: bool = False, map_size: tuple[int, int] | None = None, figure: bool = True,
                    variant: str | None = None, mask_kwargs: dict | None = None) -> tuple[np.ndarray, dict]:
@@ -395,12 +397,17 @@ def bake_perfusion(bundle, *, views=DEFAULT_VIEWS_DEG, resolution: int = DEFAULT
     """
     from skinrender.avatar.bundle import Bundle, check_new_maps, load_bundle, write_bundle_maps
     from skinrender.avatar.maps import resize_texture
+    from skinrender.io.atomic import temporary_name
+    from skinrender.io.outputs import owned_by_skinrender, record_output
 
     t0 = time.perf_counter()
     bundle = bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
     views, resolution = _checked_view_settings(views, resolution)
     out_p = check_new_maps(bundle, ("perfusion",), overwrite=overwrite)["perfusion"]
     png_p = bundle.folder / f"{bundle.path.stem}.perfusion.png"
+    if figure and (png_p.exists() or png_p.is_symlink()) and not owned_by_skinrender(png_p):
+        raise SkinrenderError(f"'{png_p}' exists and was not written by skinrender; move it away so that the "
+                              "perfusion figure can be written there")
     tex01 = resize_texture(bundle.load_texture(), 1.0)        # float64 sRGB-encoded in [0, 1]
     skin, skin_source = _bake_skin_mask(bundle, tex01, map_size)
     H, W = skin.shape
@@ -422,15 +429,23 @@ def bake_perfusion(bundle, *, views=DEFAULT_VIEWS_DEG, resolution: int = DEFAULT
             "correlation_with_skin_mask": float(np.corrcoef(perf[covered], skin[covered])[0, 1])
             if covered.sum() > 2 and np.std(perf[covered]) > 0 and np.std(skin[covered]) > 0 else None,
             "seconds_geometry": round(t_geom, 3)}
-    if figure:
-        front = orbit_view(centre, radius, 0.0, width=resolution)
-        perfusion_figure(png_p, pictures, perf, tex01, render_view(caster, front, tex01.astype(np.float32)))
-        info["figure"] = png_p.name
-    info["seconds_total"] = round(time.perf_counter() - t0, 3)
-    write_bundle_maps(bundle, {"perfusion": perf},
-                      {"perfusion": {"quantity": "perfusion weight of the pulsatile blood change, 0..1",
-                                     "software": "skinrender.avatar.perfusion", "views_deg": json.dumps(list(views))}},
-                      "perfusion", info)
+    png_tmp = temporary_name(png_p)        # renamed once the map is in the bundle: no figure without its map
+    try:
+        if figure:
+            front = orbit_view(centre, radius, 0.0, width=resolution)
+            perfusion_figure(png_tmp, pictures, perf, tex01, render_view(caster, front, tex01.astype(np.float32)))
+            info["figure"] = png_p.name
+        info["seconds_total"] = round(time.perf_counter() - t0, 3)
+        write_bundle_maps(bundle, {"perfusion": perf},
+                          {"perfusion": {"quantity": "perfusion weight of the pulsatile blood change, 0..1",
+                                         "software": "skinrender.avatar.perfusion",
+                                         "views_deg": json.dumps(list(views))}},
+                          "perfusion", info)
+        if figure:
+            os.replace(png_tmp, png_p)
+            record_output(png_p)
+    finally:
+        png_tmp.unlink(missing_ok=True)
     info["file"] = str(out_p)
     return perf, info
 

@@ -165,16 +165,20 @@ def light_parameters(preset: str, centre) -> dict:
 
 
 def _mesh_ply(bundle, mesh, out_dir: Path) -> Path:
+    """The scene's mesh as an absolute path (Mitsuba resolves a relative one against the scene's folder), written
+    into ``out_dir`` unless there, and listed in the folder's manifest (it is skinrender's)."""
     from skinrender.io.atomic import atomic_path
+    from skinrender.io.outputs import record_files
     from skinrender.avatar.mesh import to_mitsuba_mesh
 
     h = hashlib.sha256(bundle.mesh_path.read_bytes())
     h.update(f"{bundle.length_unit}|{bundle.up_axis}".encode())
-    p = out_dir / f"avatar_mesh_{h.hexdigest()[:12]}.ply"
+    p = out_dir.resolve() / f"avatar_mesh_{h.hexdigest()[:12]}.ply"
     if not p.is_file():
         with atomic_path(p) as tmp:
             to_mitsuba_mesh(mesh, "avatar").write_ply(str(tmp.with_suffix(".ply")))
             os.replace(tmp.with_suffix(".ply"), tmp)
+    record_files(out_dir, [p.name])
     return p
 
 
@@ -185,23 +189,21 @@ def avatar_overrides(bundle, out_dir: Path, *, camera="front", light: str = "stu
     Returns ``(overrides, info)``.
     """
     from skinrender.optics.layers import DEFAULT_SO2
-    from skinrender.physio.blood import DEFAULT_AMPLITUDE
+    from skinrender.physio.blood import DEFAULT_AMPLITUDE, check_amplitude
 
     missing = [m for m in REQUIRED_MAPS if m not in bundle.map_paths]
     if missing:
         raise SkinrenderError(f"bundle '{bundle.path}' has no {', '.join(missing)} map(s); run "
                               f"`skinrender avatar-maps {bundle.path}` first")
     w, h = resolution
-    amplitude = DEFAULT_AMPLITUDE if amplitude is None else float(amplitude)
-    if not (math.isfinite(amplitude) and amplitude >= 0):
-        raise SkinrenderError(f"amplitude must be a finite number >= 0 (got {amplitude!r})")
+    amplitude = DEFAULT_AMPLITUDE if amplitude is None else check_amplitude(amplitude, "--amplitude")
     mesh = bundle.load_mesh()
     skin = bundle.load_map("skin_mask")
     centre, radius = face_centre(mesh, skin)
     view, cam_info = camera_view(camera, centre, radius, w, h)
     if light not in LIGHT_PRESETS:
         raise SkinrenderError(f"unknown light preset '{light}'; choose one of {', '.join(LIGHT_PRESETS)}")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(exist_ok=True)              # its parent exists (skinrender.io.outputs.prepare_output)
     ply = _mesh_ply(bundle, mesh, out_dir)
     fit = (bundle.data.get("provenance") or {}).get("avatar_maps") or {}
     so2 = float(fit.get("so2", DEFAULT_SO2))
@@ -248,10 +250,13 @@ def tone_map(rgb: np.ndarray, exposure: float) -> np.ndarray:
 
 
 def _sample_map(arr: np.ndarray, U: np.ndarray, V: np.ndarray) -> np.ndarray:
-    from skinrender.avatar.perfusion import _bilinear
+    """A bundle map (H, W) at Mitsuba UVs ``(U, V)`` (``V = 0`` at the top row), wrapping like the renderer:
+    bilinear at ``(mod(U W, W) - 0.5, mod(V H, H) - 0.5)``."""
+    from skinrender.avatar.texture import sample_bilinear
 
     h, w = arr.shape
-    return _bilinear(arr.astype(np.float64), np.mod(U * w, w) - 0.5, np.mod(V * h, h) - 0.5).astype(np.float32)
+    return sample_bilinear(arr.astype(np.float64), np.mod(U * w, w) - 0.5,
+                           np.mod(V * h, h) - 0.5).astype(np.float32)
 
 
 def write_preview(out_dir, sidecar: dict, bundle=None, *, fps: float) -> dict:
@@ -296,18 +301,18 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
 
     ``pulse``: a ready :class:`skinrender.physio.pulse.Pulse` (else ``make_pulse(waveform, t, bpm)``).
     """
-    from skinrender.io.atomic import write_json_atomic
-    from skinrender.physio.pulse import make_pulse
+    from skinrender.physio.pulse import check_frame_count, check_sampling, make_pulse
     from skinrender.checks import positive_float, positive_int
-    from skinrender.render.scene import parse_resolution, scenes_dir
-    from skinrender.render.sequence import render_sequence
+    from skinrender.render.budget import check_sequence_size
+    from skinrender.render.scene import parse_resolution
+    from skinrender.render.sequence import sequence_output
     from skinrender.avatar.bundle import load_bundle
 
     t0 = time.perf_counter()
     bundle = load_bundle(bundle_path)          # refuses an unusable bundle before anything is written
-    frames = positive_int("frames", frames)
-    fps = positive_float("fps", fps)
-    bpm = positive_float("bpm", bpm)
+    frames = check_frame_count(frames, "--frames")
+    fps = positive_float("--fps", fps)
+    bpm = check_sampling(bpm, fps)  # the supported range and the Nyquist limit of the frame rate
     spp = positive_int("spp", spp)
     w, h = resolution if isinstance(resolution, tuple) else parse_resolution(resolution)
     if mode not in ("fast", "exact"):
@@ -315,12 +320,33 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise SkinrenderError(f"output '{out_dir}' exists and is not a folder")
-    overrides, info = avatar_overrides(bundle, out_dir, camera=camera, light=light, spp=spp,
-                                       resolution=(w, h), amplitude=amplitude)
     if pulse is None:
         t_s = np.arange(frames, dtype=np.float64) / fps
         kw = {"seed": seed} if str(waveform).lower() in ("data", "sine") else {}
         pulse = make_pulse(waveform, t_s, bpm, **kw)
+    check_sequence_size(w, h, spp, 1 if mode == "fast" else 0)        # all checked before the mesh is written
+    settings = {"camera": camera, "light": light, "spp": spp, "resolution": (w, h), "amplitude": amplitude,
+                "seed": seed, "mode": mode, "variant": variant, "overwrite": overwrite, "progress": progress,
+                "preview": preview, "fps": fps, "waveform": waveform}
+    with sequence_output(out_dir, overwrite, len(np.ravel(pulse.t_s)), inputs=[bundle.path]):
+        if overwrite:                      # the folder is skinrender's sequence (checked): drop the old extras
+            for name in ("preview.mkv", "aovs.exr", "avatar_render.json"):
+                (out_dir / name).unlink(missing_ok=True)
+        return _render_bundle(bundle, out_dir, pulse, t0, **settings)
+
+
+def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, spp, resolution, amplitude, seed,
+                   mode, variant, overwrite, progress, preview, fps, waveform) -> dict:
+    """:func:`render_avatar` once everything is checked and its folder locked: the mesh, the sequence, the
+    preview and ``avatar_render.json``, each listed in the folder's manifest."""
+    from skinrender.io.atomic import write_json_atomic
+    from skinrender.io.outputs import record_files
+    from skinrender.render.scene import scenes_dir
+    from skinrender.render.sequence import render_sequence
+
+    w, h = resolution
+    overrides, info = avatar_overrides(bundle, out_dir, camera=camera, light=light, spp=spp,
+                                       resolution=(w, h), amplitude=amplitude)
     t_setup = time.perf_counter() - t0
     t1 = time.perf_counter()
     first_frame: list[float] = []
@@ -355,4 +381,5 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
     record.update({"seconds_setup": round(t_setup, 3), "seconds_render": round(t_render, 3),
                    "seconds_writing_frames": round(t_frames, 3), "seconds_writing_preview": round(t_write, 3)})
     write_json_atomic(out_dir / "avatar_render.json", record)
+    record_files(out_dir, ["preview.mkv", "aovs.exr", "avatar_render.json"])
     return {**record, "sidecar": sidecar}

@@ -20,7 +20,8 @@ _RAW = RAW
 
 
 def cmd_validate_asset(args) -> int:
-    """Print the report; exit status 0 when the bundle is usable, 2 when not."""
+    """Print the report on stdout; exit status 0 when the bundle is usable, else 2 with one line on stderr that
+    names the first error (the error policy of :mod:`skinrender.cli.main`: one stderr line, exit 2)."""
     from skinrender.avatar.bundle import validate_bundle
 
     report = validate_bundle(args.bundle)
@@ -29,8 +30,14 @@ def cmd_validate_asset(args) -> int:
                           "problems": [{"json_path": p.json_path, "message": p.message, "severity": p.severity}
                                        for p in report.problems]}, indent=2))
     else:
-        print(report.format(), file=sys.stdout if report.ok else sys.stderr)
-    return 0 if report.ok else 2
+        print(report.format())
+    if report.ok:
+        return 0
+    first, n = report.errors[0], len(report.errors)
+    more = f" (and {n - 1} more error(s), listed in the report on stdout)" if n > 1 else ""
+    line = f"bundle {report.path!r} is not usable: {first.json_path}: {first.message}{more}"
+    print(f"skinrender: error: {' '.join(line.split())}", file=sys.stderr)
+    return 2
 
 
 def cmd_make_bundle(args) -> int:

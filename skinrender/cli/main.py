@@ -87,17 +87,20 @@ def _run(args) -> int:
 
 def main(argv=None) -> int:
     debug = os.environ.get(DEBUG_ENV, "") not in ("", "0")
+    interrupts.install()          # first: a Ctrl-C while the parser imports the commands is one line too
     try:
         args = build_parser().parse_args(argv)
     except _UsageError as exc:
         print(f"{exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("skinrender: interrupted; nothing was written", file=sys.stderr)
+        return 130
     debug = debug or args.debug
     if not getattr(args, "command", None):
         build_parser().print_help()
         return 1
     warnings.showwarning = _show_warning
-    interrupts.install()
     try:
         return _run(args)
     except SkinrenderError as exc:

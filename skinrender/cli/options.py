@@ -9,6 +9,7 @@ import argparse
 
 from skinrender.errors import SkinrenderError
 from skinrender.physio.blood import DEFAULT_AMPLITUDE
+from skinrender.physio.pulse import DEFAULT_HEART_RATE_BPM, HR_MAX_BPM, HR_MIN_BPM
 
 __all__ = ["CONDITIONS", "add_overwrite", "add_quiet", "add_sequence_options", "add_animation_options",
            "number_list", "RAW"]
@@ -75,7 +76,9 @@ def add_animation_options(p: argparse.ArgumentParser) -> None:
     """The options of ``animate`` (the photo/video technique)."""
     g = p.add_argument_group("pulse and appearance")
     g.add_argument("--condition", default="proposed", choices=CONDITIONS, help=CONDITION_HELP + " (default: proposed)")
-    g.add_argument("--bpm", type=float, default=72.0, help="heart rate in beats per minute, 40-180 (default 72)")
+    g.add_argument("--bpm", type=float, default=None,
+                   help=f"heart rate in beats per minute, {HR_MIN_BPM}-{HR_MAX_BPM} (default {DEFAULT_HEART_RATE_BPM:g}; "
+                        "with --waveform FILE.csv: the recording's own rate)")
     g.add_argument("--duration", type=float, default=10.0, help="clip length in seconds for a still photo (default 10)")
     g.add_argument("--fps", type=float, default=30.0, help="frame rate for a still photo (videos keep theirs; default 30)")
     amp = g.add_mutually_exclusive_group()
@@ -102,5 +105,7 @@ def add_animation_options(p: argparse.ArgumentParser) -> None:
     o.add_argument("--frame-format", default="png16", choices=["png16", "png8", "exr"],
                    help="for a folder OUTPUT: 16-bit PNG (default), 8-bit PNG (dithered) or linear float EXR")
     o.add_argument("--lossy", action="store_true", help="with .mp4: lossy H.264 (warns; destroys most of the pulse)")
+    o.add_argument("--accept-short", action="store_true",
+                   help="animate a video with fewer decodable frames than its container claims (a truncated file)")
     add_overwrite(o)
     add_quiet(o)

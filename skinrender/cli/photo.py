@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import json
 
-from skinrender.errors import SkinrenderError
+from skinrender.errors import NoFaceError, SkinrenderError
 from skinrender.cli.options import add_animation_options, add_overwrite, add_quiet, number_list
 
-__all__ = ["add_photo_parsers"]
+__all__ = ["add_photo_parsers", "PERFUSION_NO_FACE_HINT"]
+
+#: What ``perfusion`` says when the learned or skin mask finds no face: the one --method that needs none.
+PERFUSION_NO_FACE_HINT = ("the learned and skin methods need a visible frontal face: use a photo with one, or "
+                          "--method uniform")
 
 
 def _options(args):
@@ -19,7 +23,7 @@ def _options(args):
         color=args.color, seed=args.seed, space=args.space, hrv_sd_ms=args.hrv_sd_ms,
         respiration_rate_bpm=args.respiration_bpm, rsa_depth=args.rsa_depth, frame_format=args.frame_format,
         lossy=args.lossy, overwrite=args.overwrite, skin_type=args.skin_type, illuminant=args.illuminant,
-        sensor=args.sensor,
+        sensor=args.sensor, accept_short=args.accept_short,
     )
 
 
@@ -44,26 +48,53 @@ def cmd_stimuli(args) -> int:
     return 0
 
 
-def cmd_perfusion(args) -> int:
-    from skinrender.io.atomic import check_output_path
-    from skinrender.io.media import open_source
-    from skinrender.post.masks import make_mask, save_mask_png16
+def _perfusion_outputs(args):
+    """The mask and figure paths of ``perfusion``, checked by the output policy before any work."""
+    from skinrender.io.outputs import prepare_output
 
-    out = check_output_path(args.output, args.overwrite)
-    fig = check_output_path(args.figure, args.overwrite) if args.figure else None   # both checked before any work
+    out = prepare_output(args.output, overwrite=args.overwrite, inputs=[args.image], what="mask")
+    fig = (prepare_output(args.figure, overwrite=args.overwrite, inputs=[args.image], what="figure")
+           if args.figure else None)
+    for p, opt in ((out, "-o"), (fig, "--figure")):
+        if p is not None and p.suffix.lower() != ".png":
+            raise SkinrenderError(f"{opt} '{p}' must be a .png file")
     if fig is not None and fig.resolve() == out.resolve():
         raise SkinrenderError("--figure must name another file than -o")
-    src = open_source(args.image)
-    mask, _ = make_mask(args.method, src.first_frame / 255.0)
-    save_mask_png16(out, mask)
-    if fig is not None:
-        from skinrender.post.mask_figure import mask_heatmap_figure
+    return out, fig
 
+
+def cmd_perfusion(args) -> int:
+    import os
+
+    from skinrender import interrupts
+    from skinrender.io.atomic import temporary_name
+    from skinrender.io.media import open_source
+    from skinrender.io.outputs import output_lock, record_output
+    from skinrender.post.masks import make_mask, save_mask_png16
+
+    out, fig = _perfusion_outputs(args)
+    with output_lock(out):
+        src = open_source(args.image, accept_short=True)  # only the first frame is used
         try:
-            mask_heatmap_figure(src.first_frame / 255.0, mask, fig, title=f"{args.method} perfusion mask")
-        except BaseException:
-            out.unlink(missing_ok=True)       # all or nothing: a failed figure takes the new mask with it
-            raise
+            mask, _ = make_mask(args.method, src.first_frame / 255.0)
+        except NoFaceError as exc:       # the library's hint names no option; perfusion's is --method
+            raise exc.with_hint(PERFUSION_NO_FACE_HINT) from exc
+        tmps = {out: temporary_name(out)}
+        if fig is not None:
+            tmps[fig] = temporary_name(fig)
+        try:                               # all or nothing: the mask and its figure appear together
+            save_mask_png16(tmps[out], mask)
+            if fig is not None:
+                from skinrender.post.mask_figure import mask_heatmap_figure
+
+                mask_heatmap_figure(src.first_frame / 255.0, mask, tmps[fig], title=f"{args.method} perfusion mask")
+            with interrupts.deferred():
+                for final, tmp in tmps.items():
+                    os.replace(tmp, final)
+                    record_output(final)
+        finally:
+            for tmp in tmps.values():
+                tmp.unlink(missing_ok=True)
     print(f"wrote {out} ({args.method} mask, mean {mask.mean():.3f}, 16-bit PNG)" + (f" and {fig}" if fig else ""))
     return 0
 

@@ -93,10 +93,14 @@ def cmd_weights(args) -> int:
         res = write_report(args.output, overwrite=args.overwrite)
         print(f"wrote {res['dir']}: " + ", ".join(Path(f).name for f in res["files"]))
         return 0
+    from skinrender.checks import bounded_float
     from skinrender.optics.skin_colour import pulsatile_colour
+    from skinrender.physio.blood import check_amplitude, check_so2
 
+    amplitude = check_amplitude(args.amplitude, "--amplitude")  # the rendered amplitude's one bound
+    blood = bounded_float("--blood", args.blood, 0.0, 1.0, why="a volume fraction")
     r = pulsatile_colour(_skin_argument(args.skin_type), illuminant=args.illuminant, sensor=args.sensor,
-                         blood_fraction=args.blood, so2=args.so2, amplitude=args.amplitude)
+                         blood_fraction=blood, so2=check_so2(args.so2, "--so2"), amplitude=amplitude)
     if args.json:
         print(json.dumps({k: v for k, v in r.items() if k != "spectra"}, indent=2))
     else:
@@ -105,14 +109,21 @@ def cmd_weights(args) -> int:
 
 
 def cmd_build_lut(args) -> int:
-    from skinrender.io.atomic import check_output_path
+    import contextlib
+
+    from skinrender.io.outputs import output_lock, prepare_output, record_output
     from skinrender.optics.lut import build_lut
 
-    if args.output is not None:
+    lock = contextlib.nullcontext()
+    if args.output is not None:           # the output policy (skinrender.io.outputs); the cache is always rebuilt
         if not str(args.output).endswith(".npz"):
             raise SkinrenderError(f"-o names the table file and must end in .npz; got '{args.output}'")
-        check_output_path(args.output, args.overwrite)      # no silent replacement, no folders created
-    lut = build_lut(args.output, fast=args.fast, progress=not args.quiet)
+        prepare_output(args.output, overwrite=args.overwrite, what="table")   # no folders created
+        lock = output_lock(args.output)
+    with lock:
+        lut = build_lut(args.output, fast=args.fast, progress=not args.quiet)
+        if args.output is not None:
+            record_output(args.output)
     print(f"built skin look-up table: {lut.reflectance.shape} (wavelength x melanin x blood x so2)")
     return 0
 

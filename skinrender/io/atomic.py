@@ -1,7 +1,12 @@
 """Atomic outputs: write to a temporary name beside the target, rename when complete.
 
 A crash, an exception or Ctrl-C never leaves a half-written file or directory
-under the name the user asked for.
+under the name the user asked for.  Temporary names carry the writer's process
+id, so that the next run on the same output removes what a killed run left
+(:func:`skinrender.io.outputs.clean_stale_partials`); a folder replaces an old
+one only if skinrender wrote that one, and carries its
+:data:`~skinrender.io.outputs.MANIFEST` when it appears
+(:mod:`skinrender.io.outputs`, the output policy).
 
 >>> import tempfile, pathlib
 >>> d = pathlib.Path(tempfile.mkdtemp())
@@ -23,33 +28,39 @@ import uuid
 from pathlib import Path
 from typing import Any, Iterator
 
-from skinrender.errors import SkinrenderError
+from skinrender import interrupts
+from skinrender.io.outputs import check_replaceable, record_output
 
-__all__ = ["atomic_path", "atomic_dir", "check_output_path", "temporary_name", "write_json_atomic", "json_default"]
+__all__ = ["atomic_path", "atomic_dir", "commit_dir", "temporary_name", "temporary_folder_name", "write_json_atomic",
+           "json_default"]
 
 
 def temporary_name(target: Path) -> Path:
     """A hidden, unique name beside ``target`` to write it under until it is complete.
 
-    ``.<stem>.part-<8 hex digits><suffix>`` in the same folder (so the final :func:`os.replace` is a rename on
-    one file system); the suffix is kept so that writers that infer the format from it still work.
+    ``.<stem>.part-<pid>-<8 hex digits><suffix>`` in the same folder (so the final :func:`os.replace` is a rename
+    on one file system); the suffix is kept so that writers that infer the format from it still work, the process
+    id tells a later run whether the writer is gone (:func:`skinrender.io.outputs.clean_stale_partials`).
 
-    >>> temporary_name(Path("out/clip.mkv")).name.startswith(".clip.part-"), temporary_name(Path("a.png")).suffix
-    (True, '.png')
+    >>> t = temporary_name(Path("out/clip.mkv"))
+    >>> t.name.startswith(f".clip.part-{os.getpid()}-"), t.suffix
+    (True, '.mkv')
     """
-    return target.with_name(f".{target.stem}.part-{uuid.uuid4().hex[:8]}{target.suffix}")
+    target = Path(target)
+    return target.with_name(f".{target.stem}.part-{os.getpid()}-{uuid.uuid4().hex[:8]}{target.suffix}")
 
 
-def check_output_path(path: str | os.PathLike, overwrite: bool = False) -> Path:
-    """Refuse an existing output unless ``overwrite``; make sure its folder exists."""
-    p = Path(path)
-    if p.exists() and not overwrite:
-        raise SkinrenderError(
-            f"output '{p}' already exists; choose another name or pass --overwrite to replace it"
-        )
-    if not p.parent.exists():
-        raise SkinrenderError(f"the folder '{p.parent}' for output '{p}' does not exist; create it first")
-    return p
+def temporary_folder_name(target: Path, tag: str = "part") -> Path:
+    """``.<name>.<tag>-<pid>-<8 hex digits>`` beside the folder ``target``; ``tag`` is ``part`` (being written)
+    or ``old`` (the folder it replaces, until removed).
+
+    >>> temporary_folder_name(Path("out/frames"), "old").name.startswith(f".frames.old-{os.getpid()}-")
+    True
+    """
+    if tag not in ("part", "old"):
+        raise ValueError(f"tag must be 'part' or 'old', got {tag!r}")
+    target = Path(target)
+    return target.with_name(f".{target.name}.{tag}-{os.getpid()}-{uuid.uuid4().hex[:8]}")
 
 
 @contextlib.contextmanager
@@ -68,26 +79,45 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
+def commit_dir(tmp: Path, target: Path, overwrite: bool = False) -> Path:
+    """Move the complete folder ``tmp`` to ``target``: write its MANIFEST, then rename it into place.
+
+    An existing ``target`` is replaced only with ``overwrite`` and when skinrender wrote it
+    (:func:`skinrender.io.outputs.check_replaceable`, checked again here because the run took time); the old
+    folder is renamed away first and removed after, and Ctrl-C waits for the two renames
+    (:func:`skinrender.interrupts.deferred`).
+    """
+    tmp, target = Path(tmp), Path(target)
+    interrupts.raise_if_interrupted()          # a Ctrl-C that a library swallowed still stops the commit
+    check_replaceable(target, overwrite)
+    record_output(tmp)
+    old = None
+    with interrupts.deferred():
+        if target.exists() or target.is_symlink():
+            old = temporary_folder_name(target, "old")
+            os.replace(target, old)
+        os.replace(tmp, target)
+    if old is not None:
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old)
+        else:
+            old.unlink()
+    return target
+
+
 @contextlib.contextmanager
 def atomic_dir(target: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a temporary directory; on success it replaces ``target``."""
+    """Yield a temporary directory; on success it replaces ``target`` (:func:`commit_dir`).
+
+    An existing ``target`` that ``overwrite`` may not replace is refused before the work starts.
+    """
     target = Path(target)
-    tmp = target.with_name(f".{target.name}.part-{uuid.uuid4().hex[:8]}")
+    check_replaceable(target, overwrite)
+    tmp = temporary_folder_name(target)
     tmp.mkdir(parents=False)
     try:
         yield tmp
-        if target.exists():
-            if not overwrite:
-                raise SkinrenderError(f"output '{target}' already exists; pass --overwrite to replace it")
-            old = target.with_name(f".{target.name}.old-{uuid.uuid4().hex[:8]}")
-            os.replace(target, old)
-            os.replace(tmp, target)
-            if old.is_dir():
-                shutil.rmtree(old)
-            else:
-                old.unlink()
-        else:
-            os.replace(tmp, target)
+        commit_dir(tmp, target, overwrite)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -140,6 +140,9 @@ def read_image_array(path: str | os.PathLike, what: str = "image") -> np.ndarray
     """
     p = _existing_file(path, what)
     suffix = p.suffix.lower()
+    if p.stat().st_size == 0:        # before any decoder: imageio would try each of its plugins on it
+        raise SkinrenderError(f"'{p}' is not a readable {what} (the file is empty); use a PNG (8 or 16 bit), "
+                              "JPEG, TIFF or EXR file")
     if suffix == ".exr":
         return _exr_array(p, what)
     arr = None
@@ -154,10 +157,26 @@ def read_image_array(path: str | os.PathLike, what: str = "image") -> np.ndarray
 
         try:
             arr = np.asarray(iio.imread(p))
-        except Exception as exc:  # imageio raises plain exceptions for undecodable files
-            raise SkinrenderError(f"cannot read {what} '{p}' ({exc}); use a PNG (8 or 16 bit), JPEG, TIFF or "
-                                  "EXR file") from exc
+        except Exception as exc:  # imageio raises plain exceptions ("need at least one array to stack", ...)
+            raise SkinrenderError(f"'{p}' is not a readable {what} ({_undecodable(p)}); use a PNG (8 or 16 bit), "
+                                  "JPEG, TIFF or EXR file") from exc
     return arr
+
+
+def _undecodable(p: Path) -> str:
+    """Why neither OpenCV nor imageio decoded ``p``, in words (their own messages say nothing to a user)."""
+    try:
+        size = p.stat().st_size
+        with open(p, "rb") as fh:
+            head = fh.read(512)
+    except OSError as exc:
+        return exc.strerror or "it cannot be opened"
+    if size == 0:
+        return "the file is empty"
+    kind = p.suffix.lstrip(".").upper() or "image"
+    if head and all(32 <= b < 127 or b in (9, 10, 13) for b in head):
+        return f"it holds text, not {kind} data"
+    return f"its content does not decode as {kind}; it may be truncated or have the wrong suffix"
 
 
 def read_srgb_image(path: str | os.PathLike, what: str = "image") -> tuple[np.ndarray, int]:
@@ -189,7 +208,8 @@ def _grey_from_file(p: Path, what: str, channel: str | None) -> np.ndarray:
         try:
             return read_image_array(p, what)
         except SkinrenderError as exc:
-            raise SkinrenderError(f"cannot read {what} '{p}'; save it as an 8- or 16-bit greyscale PNG") from exc
+            raise SkinrenderError(f"'{p}' is not a readable {what} ({_undecodable(p)}); save it as an 8- or "
+                                  "16-bit greyscale PNG") from exc
     raise SkinrenderError(f"unsupported {what} type '{p.suffix}' for '{p}'; use a greyscale PNG, TIFF, EXR or .npy")
 
 

@@ -42,9 +42,10 @@ from typing import Iterator
 
 import numpy as np
 
+from skinrender import interrupts
 from skinrender.colorimetry import decode_srgb
 from skinrender.errors import SkinrenderError
-from skinrender.io.atomic import temporary_name
+from skinrender.io.atomic import commit_dir, temporary_folder_name, temporary_name
 from skinrender.io.images import IMAGE_SUFFIXES, check_rgb_image, read_srgb_image
 
 __all__ = [
@@ -118,15 +119,61 @@ def read_video_frames(path: Path) -> Iterator[np.ndarray]:
     with container:
         stream = container.streams.video[0]
         deep = stream.codec_context.pix_fmt and ("16" in stream.codec_context.pix_fmt or "10" in stream.codec_context.pix_fmt or "12" in stream.codec_context.pix_fmt)
-        for frame in container.decode(stream):
+        frames = container.decode(stream)
+        n = 0
+        while True:
+            try:
+                frame = next(frames)
+            except StopIteration:
+                return
+            except av.error.FFmpegError as exc:  # a corrupted packet: one line, not a traceback
+                raise SkinrenderError(f"video '{path}' cannot be decoded after frame {n} ({exc}); it is corrupted: "
+                                      "re-encode it") from exc
+            n += 1
             if deep:
                 yield frame.to_ndarray(format="rgb48le").astype(np.float32) / np.float32(257.0)
             else:
                 yield frame.to_ndarray(format="rgb24").astype(np.float32)
 
 
-def open_source(path: str | os.PathLike) -> Source:
-    """Open ``path`` as a photo or a video, with clear errors for bad input."""
+#: Frames a video may fall short of its container's claim without an error: one, because muxers differ on whether
+#: the stored duration ends at the last frame's timestamp or one frame period later.
+SHORT_TOLERANCE_FRAMES = 1
+
+
+def _claimed_frames(container, stream, rate) -> int | None:
+    """The frame count the container claims: the stream's count, else its duration (the stream's, its Matroska
+    ``DURATION`` tag, or the container's) times the frame rate; None when it claims nothing."""
+    if stream.frames:
+        return int(stream.frames)
+    seconds = None
+    if stream.duration and stream.time_base:
+        seconds = float(stream.duration * stream.time_base)
+    elif stream.metadata.get("DURATION"):
+        h, m, sec = stream.metadata["DURATION"].split(":")
+        seconds = 3600 * float(h) + 60 * float(m) + float(sec)
+    elif container.duration:
+        seconds = container.duration / 1e6  # AV_TIME_BASE, microseconds
+    return None if seconds is None else int(round(seconds * float(rate)))
+
+
+def _check_complete(p: Path, n: int, claimed: int | None, accept_short: bool, short_hint: str) -> None:
+    """Refuse a video with fewer frames than its container claims (beyond :data:`SHORT_TOLERANCE_FRAMES`)."""
+    if claimed is None or n >= claimed - SHORT_TOLERANCE_FRAMES:
+        return
+    if not accept_short:
+        raise SkinrenderError(f"video '{p}' has {n} decodable frames of {claimed} claimed (truncated?); {short_hint}")
+    warnings.warn(f"video '{p}' has {n} decodable frames of {claimed} claimed; using the {n} (--accept-short)",
+                  stacklevel=3)
+
+
+def open_source(path: str | os.PathLike, *, accept_short: bool = False,
+                short_hint: str = "re-encode it or pass --accept-short") -> Source:
+    """Open ``path`` as a photo or a video, with clear errors for bad input.
+
+    A video with fewer frames than its container claims (a truncated file) is refused unless ``accept_short``;
+    ``short_hint`` says what to do in that message.  ``Source.meta["claimed_frames"]`` records the claim.
+    """
     p = Path(path)
     if not p.exists():
         raise SkinrenderError(f"input '{p}' does not exist")
@@ -150,13 +197,19 @@ def open_source(path: str | os.PathLike) -> Source:
             pix = stream.codec_context.pix_fmt or ""
             # MKV does not store a frame count: count the video packets (demuxing, no decoding; one packet a
             # frame for the intra-only and lossless codecs skinrender writes, and for most others)
-            n = stream.frames or sum(1 for pkt in container.demux(stream) if pkt.size)
+            claimed = _claimed_frames(container, stream, rate)
+            try:
+                n = sum(1 for pkt in container.demux(stream) if pkt.size)
+            except av.error.FFmpegError as exc:
+                raise SkinrenderError(f"video '{p}' cannot be read to its end ({exc}); re-encode it") from exc
+        _check_complete(p, n, claimed, accept_short, short_hint)
         first = next(read_video_frames(p), None)
         if first is None:
             raise SkinrenderError(f"video '{p}' holds no frames")
         check_rgb_image(first / np.float32(255.0), f"video '{p}'")
         depth = 16 if any(d in pix for d in ("16", "12", "10")) else 8
-        return Source(p, "video", float(rate), n, first.shape[0], first.shape[1], first, depth, {"pix_fmt": pix})
+        return Source(p, "video", float(rate), n, first.shape[0], first.shape[1], first, depth,
+                      {"pix_fmt": pix, "claimed_frames": claimed})
     if suffix not in IMAGE_SUFFIXES:
         raise SkinrenderError(
             f"'{p}' has an unknown type '{suffix}'; images: {', '.join(sorted(IMAGE_SUFFIXES))}; "
@@ -187,11 +240,18 @@ def quantize(frame: np.ndarray, bits: int, rng: np.random.Generator | None) -> n
 
 
 class FrameWriter:
-    """Writes frames to a video file or a frame folder under a temporary name."""
+    """Writes frames to a video file or a frame folder under a temporary name.
+
+    :meth:`write` stops with KeyboardInterrupt once Ctrl-C arrived, also one that a library swallowed
+    (:func:`skinrender.interrupts.raise_if_interrupted`). A frame folder replaces an existing one only with
+    ``overwrite`` and when skinrender wrote it (:func:`skinrender.io.atomic.commit_dir`, which also writes its
+    manifest); checking a video file before the work is the caller's (:func:`skinrender.io.outputs.prepare_output`).
+    """
 
     def __init__(self, target: Path, *, fps: float, width: int, height: int, frame_format: str = "png16",
-                 lossy: bool = False, seed: int | None = 0):
+                 lossy: bool = False, seed: int | None = 0, overwrite: bool = False):
         self.target = Path(target)
+        self.overwrite = overwrite
         self.fps = fps
         self.width = width
         self.height = height
@@ -232,7 +292,7 @@ class FrameWriter:
                 LossWarning,
                 stacklevel=2,
             )
-        self.tmp = temporary_name(self.target) if self.is_video else self.target.with_name(f".{self.target.name}.part-{os.getpid()}")
+        self.tmp = temporary_name(self.target) if self.is_video else temporary_folder_name(self.target)
         self._container = None
         self._stream = None
 
@@ -259,15 +319,12 @@ class FrameWriter:
                 s.options = {"crf": "18", "preset": "veryfast"}
             self._stream = s
         else:
-            if self.tmp.exists():
-                import shutil
-
-                shutil.rmtree(self.tmp)
             self.tmp.mkdir()
         return self
 
     def write(self, frame: np.ndarray) -> None:
         """Write one frame (float32 code values 0-255, sRGB-encoded)."""
+        interrupts.raise_if_interrupted()
         if self.is_video:
             import av
 
@@ -287,23 +344,17 @@ class FrameWriter:
         self.count += 1
 
     def finish(self) -> Path:
-        """Flush and move the output to its final name (replacing any old one)."""
+        """Flush and move the output to its final name (a video replaces any old file; a folder as
+        :func:`~skinrender.io.atomic.commit_dir`)."""
         if self.is_video:
             for packet in self._stream.encode():
                 self._container.mux(packet)
             self._container.close()
             self._container = None
+            interrupts.raise_if_interrupted()
             os.replace(self.tmp, self.target)
         else:
-            import shutil
-
-            if self.target.exists():
-                old = self.target.with_name(f".{self.target.name}.old-{os.getpid()}")
-                os.replace(self.target, old)
-                os.replace(self.tmp, self.target)
-                shutil.rmtree(old) if old.is_dir() else old.unlink()
-            else:
-                os.replace(self.tmp, self.target)
+            commit_dir(self.tmp, self.target, self.overwrite)
         return self.target
 
     def abort(self) -> None:

@@ -34,6 +34,9 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -178,11 +181,14 @@ class SkinLUT:
         """Read a table written by :meth:`save`."""
         path = Path(path)
         try:
-            with np.load(path, allow_pickle=False) as z:
+            # our own file object: np.load leaves the file open when the zip directory is unreadable
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
                 return cls(z["wavelength_nm"], z["melanin_fraction"], z["blood_fraction"], z["so2"],
                            z["reflectance"], json.loads(str(z["params_json"])))
-        except (OSError, KeyError, ValueError) as exc:
-            raise SkinrenderError(f"cannot read the skin look-up table '{path}' ({exc}); delete it and run "
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile, zlib.error) as exc:
+            # a truncated or corrupt .npz: EOFError (empty), BadZipFile (cut), zlib.error (damaged member)
+            why = " ".join(str(exc).split())[:200] or type(exc).__name__
+            raise SkinrenderError(f"cannot read the skin look-up table '{path}' ({why}); delete it and run "
                                   "`skinrender build-lut`") from exc
 
 
@@ -245,10 +251,14 @@ def load_lut(path=None, *, build_if_missing: bool = True) -> SkinLUT:
     if path.exists():
         try:
             lut = SkinLUT.load(path)
-        except SkinrenderError:
+        except SkinrenderError as exc:
             if not build_if_missing:
                 raise
-            return build_lut(path, fast=False, progress=False)
+            fast = path == default_lut_path(True)           # a corrupt cached fast table is rebuilt as one
+            why = " ".join(str(exc.__cause__ or exc).split())[:200] or type(exc.__cause__).__name__
+            warnings.warn(f"the skin look-up table '{path}' is truncated or corrupt ({why}); rebuilding it now"
+                          f"{'' if fast else ' (about 75 s on 2 cores)'}", stacklevel=2)
+            return build_lut(path, fast=fast, progress=False)
         if lut.params.get("model_hash") == current and lut.params.get("format_version") == LUT_FORMAT_VERSION:
             return lut
         if not build_if_missing:

@@ -115,11 +115,19 @@ from pathlib import Path
 import numpy as np
 from scipy import signal as _signal
 
+from skinrender.checks import positive_float, positive_int
 from skinrender.errors import SkinrenderError
 
 __all__ = [
     "HR_MIN_BPM",
     "HR_MAX_BPM",
+    "DEFAULT_HEART_RATE_BPM",
+    "NYQUIST_HARMONIC",
+    "MAX_FRAMES",
+    "MAX_RECORDING_GAP_S",
+    "check_sampling",
+    "check_frame_count",
+    "clip_frame_count",
     "Pulse",
     "frame_times",
     "data_pulse",
@@ -155,6 +163,37 @@ VALUE_COLUMNS = ("value", "ppg", "bvp", "pulse", "pleth", "signal")
 MIN_RECORDING_S = 3 * 60.0 / HR_MIN_BPM
 #: ... and be sampled at least this fast (>= 3 samples per beat at HR_MAX_BPM).
 MIN_RECORDING_RATE_HZ = 10.0
+#: Longest gap between two samples of a recording: half the shortest supported beat (60 / HR_MAX_BPM / 2 s).
+#: Linear interpolation across a longer gap can hide a whole systolic upstroke and invents the beats inside it.
+MAX_RECORDING_GAP_S = 0.5 * 60.0 / HR_MAX_BPM
+#: Band searched for a recording's own rate: from half HR_MIN_BPM to three times HR_MAX_BPM (capped at the
+#: recording's Nyquist frequency), so a rate outside the supported range is found, not folded onto a harmonic
+#: or subharmonic inside it (a 300 BPM recording read in the 40-180 BPM band looks like 150 BPM).
+RECORDING_RATE_BAND_BPM = (0.5 * HR_MIN_BPM, 3.0 * HR_MAX_BPM)
+#: Retiming a recording (``heart_rate_bpm`` given) by more than this factor either way is warned about: the
+#: recording's systole is stretched with its RR interval, while Bazett's law (module docstring) has it scale with
+#: the square root, so at 1.2x it is sqrt(1.2) - 1 = 9.5 % off and its variability is rescaled with it.
+RETIME_WARN_FACTOR = 1.2
+
+#: Default heart rate, BPM: a typical resting adult rate (normal resting range 60-100 BPM, American Heart
+#: Association) and the rate of the README's examples.
+DEFAULT_HEART_RATE_BPM = 72.0
+
+#: The pulse harmonic that must lie below the Nyquist frequency ``fps / 2`` of the frames, with a strict
+#: inequality: ``NYQUIST_HARMONIC * HR / 60 < fps / 2``.  The data template's harmonics
+#: (skinrender/data/pulse_template.json) are 1 : 0.51 : 0.40 : 0.15 of the fundamental; with the 2nd below
+#: Nyquist, (a) the fundamental keeps a factor-2 margin, which covers the fastest instantaneous rate of respiratory
+#: sinus arrhythmia (rsa_depth < 0.5 raises the rate by less than 1.5x), and (b) the 3rd harmonic, where it
+#: aliases, folds to ``fps - 3 f`` > f, above the fundamental, so the spectrum's strongest and lowest peak is still
+#: the heart rate.  An aliased 2nd harmonic (0.51) can fold below the fundamental: ``--fps 4 --bpm 180`` shows
+#: 60 BPM.
+NYQUIST_HARMONIC = 2
+
+#: Longest clip or frame sequence, in frames: one hour at 60 fps.  Every frame is composed (or rendered) and
+#: written one at a time and listed in the ground-truth sidecar (its time and pulse values); an hour is far
+#: longer than the recordings rPPG is evaluated on (UBFC-rPPG: about 1 min per subject, S. Bobbia et al.,
+#: Pattern Recognit. Lett. 124 (2019) 82-90).
+MAX_FRAMES = 216_000
 
 TEMPLATE_PATH = Path(__file__).resolve().parents[1] / "data" / "pulse_template.json"
 
@@ -307,7 +346,63 @@ def frame_times(duration_s: float, fps: float) -> np.ndarray:
         if not ok:
             raise SkinrenderError(f"{name} must be a finite number > 0, got {v!r}")
     n = max(1, int(math.ceil(float(duration_s) * float(fps) - 1e-9)))
+    check_frame_count(n, "duration_s * fps")
     return np.arange(n, dtype=np.float64) / float(fps)
+
+
+def check_frame_count(n_frames, what: str = "--frames") -> int:
+    """``n_frames`` as a whole number in [1, :data:`MAX_FRAMES`]; ``what`` names it in the message.
+
+    >>> check_frame_count(300)
+    300
+    """
+    n = positive_int(what, n_frames)
+    if n > MAX_FRAMES:
+        raise SkinrenderError(f"{what} gives {n} frames; at most {MAX_FRAMES} (one hour at 60 fps) are written, "
+                              f"each one at a time and listed in the sidecar; make the clip shorter")
+    return n
+
+
+def clip_frame_count(duration_s, fps, *, duration_option: str = "--duration", fps_option: str = "--fps") -> int:
+    """Frames of a still photo's clip, ``ceil(duration_s * fps)`` (as :func:`frame_times`), checked before any work:
+    both finite and > 0, at most :data:`MAX_FRAMES` frames; messages name the command's options.
+
+    >>> clip_frame_count(10, 30)
+    300
+    """
+    d = positive_float(duration_option, duration_s)
+    f = positive_float(fps_option, fps)
+    n = d * f
+    if n > MAX_FRAMES:
+        raise SkinrenderError(
+            f"{duration_option} {d:g} s at {fps_option} {f:g} makes {n:.3g} frames; at most {MAX_FRAMES} (one hour at "
+            f"60 fps) are written, each listed in the sidecar; give a shorter {duration_option} or a lower {fps_option}")
+    return max(1, int(math.ceil(n - 1e-9)))
+
+
+def check_sampling(heart_rate_bpm, fps, *, bpm_option: str = "--bpm", fps_source: str = "--fps") -> float:
+    """The one check that frames at ``fps`` can show a pulse at ``heart_rate_bpm``: the rate in
+    [HR_MIN_BPM, HR_MAX_BPM] and its :data:`NYQUIST_HARMONIC`-th harmonic strictly below ``fps / 2``
+    (``2 * 2 * HR / 60 < fps``); returns the rate.  ``bpm_option`` and ``fps_source`` (``"--fps"``, or
+    ``"the video's rate"``) name the two numbers in the message.
+
+    >>> check_sampling(72, 30)
+    72.0
+    >>> check_sampling(180, 4)
+    Traceback (most recent call last):
+    ...
+    skinrender.errors.SkinrenderError: --bpm 180 at 4 fps (--fps) breaks the Nyquist limit: the pulse's 2nd harmonic (6 Hz, 0.51 of the fundamental in skinrender/data/pulse_template.json) must stay below fps / 2, so 180 BPM needs more than 12 fps; lower --bpm below 60 or raise the frame rate
+    """
+    hr = _check_heart_rate(heart_rate_bpm, bpm_option)
+    rate = positive_float(fps_source, fps)
+    f_h = NYQUIST_HARMONIC * hr / 60.0
+    if not f_h < rate / 2.0:
+        raise SkinrenderError(
+            f"{bpm_option} {hr:g} at {rate:g} fps ({fps_source}) breaks the Nyquist limit: the pulse's 2nd harmonic "
+            f"({f_h:.3g} Hz, 0.51 of the fundamental in skinrender/data/pulse_template.json) must stay below fps / 2, "
+            f"so {hr:g} BPM needs more than {2.0 * f_h:.3g} fps; lower {bpm_option} below "
+            f"{60.0 * rate / (2.0 * NYQUIST_HARMONIC):.3g} or raise the frame rate")
+    return hr
 
 
 # --------------------------------------------------------------------------- #
@@ -721,15 +816,16 @@ _SHS_WEIGHT = 0.84
 _SHS_HARMONICS = 5
 
 
-def estimate_heart_rate_bpm(t_s, value) -> float:
+def estimate_heart_rate_bpm(t_s, value, *, band_bpm=None) -> float:
     """Dominant pulse rate (BPM): spectral peak of the fundamental, found by
-    subharmonic summation.
+    subharmonic summation over the candidates in ``band_bpm`` (default
+    ``[0.9 * HR_MIN_BPM, 1.1 * HR_MAX_BPM]``; :data:`RECORDING_RATE_BAND_BPM` for a recording's own rate).
 
     The signal is resampled to a uniform grid (when needed), linearly
     detrended, Hann-windowed and zero-padded to a bin spacing <= 0.02 BPM,
     giving the amplitude spectrum A(f).  A pulse waveform can carry more power
     in its 2nd or 3rd harmonic than in its fundamental (a high-passed sensor
-    recording often does), so candidates f in [0.9 * HR_MIN_BPM, 1.1 * HR_MAX_BPM] are
+    recording often does), so candidates f in the band are
     scored by Hermes' (1988) subharmonic sum::
 
         S(f) = sum_{h=1..H} 0.84^(h-1) * A(h f),   H = min(5, f_Nyquist / f_max)
@@ -747,6 +843,8 @@ def estimate_heart_rate_bpm(t_s, value) -> float:
     x = np.asarray(value, dtype=np.float64)
     if x.shape != t.shape or not np.all(np.isfinite(x)):
         raise SkinrenderError("value must be a finite array with the same shape as t_s")
+    lo_bpm, hi_bpm = (0.9 * HR_MIN_BPM, 1.1 * HR_MAX_BPM) if band_bpm is None else (float(band_bpm[0]),
+                                                                                        float(band_bpm[1]))
     t, x, fs = _uniform(t, x)
     if t[-1] - t[0] < 60.0 / HR_MIN_BPM:
         raise SkinrenderError(
@@ -758,10 +856,10 @@ def estimate_heart_rate_bpm(t_s, value) -> float:
     amp = np.abs(np.fft.rfft(x, n_fft))
     df_bpm = fs * 60.0 / n_fft
     f_bpm = np.arange(amp.size) * df_bpm
-    f_hi = min(1.1 * HR_MAX_BPM, 30.0 * fs)
-    band = np.flatnonzero((f_bpm >= 0.9 * HR_MIN_BPM) & (f_bpm <= f_hi))
+    f_hi = min(hi_bpm, 30.0 * fs)
+    band = np.flatnonzero((f_bpm >= lo_bpm) & (f_bpm <= f_hi))
     if band.size < 3:
-        raise SkinrenderError(f"sampling rate {fs:.3g} Hz is too low to estimate heart rates up to {HR_MAX_BPM} BPM")
+        raise SkinrenderError(f"sampling rate {fs:.3g} Hz is too low to estimate heart rates up to {hi_bpm:g} BPM")
     if amp[band].max() <= 0:
         raise SkinrenderError("the signal is constant; no heart rate can be estimated")
     n_harm = int(max(1, min(_SHS_HARMONICS, (30.0 * fs) // f_hi)))
@@ -893,6 +991,14 @@ def _check_recording(path: Path, t: np.ndarray, v: np.ndarray) -> None:
             f"pulse recording {str(path)!r}: time is not strictly increasing (at t = {t[bad[0] + 1]:g} s after "
             f"{t[bad[0]]:g} s); sort the rows and remove duplicate times"
         )
+    steps = np.diff(t)
+    i_gap = int(np.argmax(steps))
+    if steps[i_gap] > MAX_RECORDING_GAP_S:
+        raise SkinrenderError(
+            f"pulse recording {str(path)!r} has a gap of {steps[i_gap]:.3g} s after t = {t[i_gap]:g} s; gaps longer "
+            f"than {MAX_RECORDING_GAP_S:.3g} s (half a beat at {HR_MAX_BPM} BPM) would be filled with invented beats: "
+            f"use the part before or after the gap"
+        )
     duration = float(t[-1] - t[0])
     if duration < MIN_RECORDING_S:
         raise SkinrenderError(
@@ -972,6 +1078,30 @@ def _looped_onsets(rel_onsets_s, length_s, scale, t):
     return all_on[first: last + 1]
 
 
+def _recording_rate(csv_path, tu: np.ndarray, xu: np.ndarray) -> float:
+    """The recording's own rate, searched in :data:`RECORDING_RATE_BAND_BPM` (wider than the supported range, so
+    a rate outside it is not read as a harmonic inside it); refused outside [HR_MIN_BPM, HR_MAX_BPM]."""
+    hr = estimate_heart_rate_bpm(tu, xu, band_bpm=RECORDING_RATE_BAND_BPM)
+    if not HR_MIN_BPM <= hr <= HR_MAX_BPM:
+        raise SkinrenderError(
+            f"pulse recording {str(csv_path)!r} beats at {hr:.1f} BPM (its spectral peak), outside the supported "
+            f"{HR_MIN_BPM} to {HR_MAX_BPM} BPM; retiming it would show another rate than the one recorded; use a "
+            f"recording of a heart rate in that range")
+    return hr
+
+
+def _warn_retime(csv_path, hr_rec: float, target: float | None) -> None:
+    """A one-line warning when ``target`` retimes the recording by more than :data:`RETIME_WARN_FACTOR`."""
+    if target is None or 1.0 / RETIME_WARN_FACTOR <= target / hr_rec <= RETIME_WARN_FACTOR:
+        return
+    import warnings
+
+    warnings.warn(
+        f"pulse recording {str(csv_path)!r} beats at {hr_rec:.1f} BPM; retiming it to {target:g} BPM (--bpm) stretches "
+        f"its beat shape {target / hr_rec:.2f}x in time (systole then departs from Bazett's law); omit --bpm to keep "
+        f"the recording's own rate", stacklevel=3)
+
+
 def recorded_pulse(csv_path, t_s, *, heart_rate_bpm=None, invert=False) -> Pulse:
     """A user's recorded blood-volume pulse, resampled to ``t_s`` and
     optionally retimed to ``heart_rate_bpm``.
@@ -997,6 +1127,7 @@ def recorded_pulse(csv_path, t_s, *, heart_rate_bpm=None, invert=False) -> Pulse
     target = None if heart_rate_bpm is None else _check_heart_rate(heart_rate_bpm)
     fs = min(1.0 / float(np.median(np.diff(t_rec))), 250.0)
     tu, xu, fs = _uniform(t_rec, v_rec, fs)
+    hr_own = _recording_rate(csv_path, tu, xu)
     hr_spec = estimate_heart_rate_bpm(tu, xu)
     onsets, _ = detect_beats(tu, xu, heart_rate_bpm=hr_spec)
     if onsets.size < 3:
@@ -1015,6 +1146,7 @@ def recorded_pulse(csv_path, t_s, *, heart_rate_bpm=None, invert=False) -> Pulse
         )
     tau_grid, y, mean, std = _loop_segment(tu, xu, fs, seg_start, length)
     scale = 1.0 if target is None else target / hr_rec
+    _warn_retime(csv_path, hr_rec, target)
     tau = seg_start + np.mod(t * scale, length)
     value = np.interp(tau, tau_grid, y)
     beat_times = _looped_onsets(onsets[:-1] - seg_start, length, scale, t)
@@ -1028,6 +1160,8 @@ def recorded_pulse(csv_path, t_s, *, heart_rate_bpm=None, invert=False) -> Pulse
         "sampling_rate_hz": fs,
         "recording_rate_bpm_beats": hr_rec,
         "recording_rate_bpm_spectrum": hr_spec,
+        "recording_rate_bpm_wide_band": hr_own,
+        "recording_rate_band_bpm": list(RECORDING_RATE_BAND_BPM),
         "target_heart_rate_bpm": target,
         "time_scale": scale,
         "n_beats_in_loop": n_beats,

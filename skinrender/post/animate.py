@@ -21,15 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
-from skinrender import __version__
-from skinrender.errors import SkinrenderError
-from skinrender.io.atomic import check_output_path, json_default, temporary_name
+from skinrender import __version__, interrupts
+from skinrender.errors import NoFaceError, SkinrenderError
+from skinrender.io.atomic import json_default, temporary_name
 from skinrender.io.media import FrameWriter, Source, open_source
+from skinrender.io.outputs import check_replaceable, output_lock, prepare_output, record_output
 from skinrender.post import color as color_mod
 from skinrender.post.compose import Composer, intensity_pulse, photo_amplitude, reference_green
 from skinrender.post.conditions import components
 
-__all__ = ["AnimateOptions", "animate", "companion_paths", "build_components"]
+__all__ = ["AnimateOptions", "animate", "companion_paths", "build_components", "ANIMATE_NO_FACE_HINT"]
+
+#: What a :class:`~skinrender.errors.NoFaceError` of :func:`animate` says to do: the options ``animate`` has.
+ANIMATE_NO_FACE_HINT = "use --mask uniform (or a mask file with --mask FILE) for images without a detectable face"
 
 CONVENTIONS = {
     "pixel_values": "8-bit code-value scale (0-255) of the chosen space, float32 internally",
@@ -49,7 +53,7 @@ class AnimateOptions:
     """Everything ``skinrender animate`` can set (all recorded in the sidecar)."""
 
     condition: str = "proposed"
-    heart_rate_bpm: float = 72.0
+    heart_rate_bpm: float | None = None  # None: DEFAULT_HEART_RATE_BPM, or a recording's own rate
     duration_s: float = 10.0  # stills only
     fps: float = 30.0  # stills only
     gamma: float | None = None  # None: PAPER_GAMMA unless green_pp_percent is given
@@ -68,6 +72,7 @@ class AnimateOptions:
     skin_type: str = "auto"  # physical colour mode
     illuminant: str = "D65"
     sensor: str = "srgb"
+    accept_short: bool = False  # videos: accept fewer decodable frames than the container claims
     extra: dict = field(default_factory=dict)
 
 
@@ -80,11 +85,33 @@ def companion_paths(output: Path) -> tuple[Path, Path]:
 
 
 def _frame_times(src: Source, opts: AnimateOptions) -> np.ndarray:
-    from skinrender.physio.pulse import frame_times
+    from skinrender.physio.pulse import clip_frame_count, frame_times
 
     if src.kind == "image":
+        clip_frame_count(opts.duration_s, opts.fps)  # a bounded clip, checked before any array is made
         return frame_times(opts.duration_s, opts.fps)
     return np.arange(src.n_frames, dtype=np.float64) / float(src.fps)
+
+
+def _target_bpm(opts: AnimateOptions, waveform: str) -> float | None:
+    """The heart rate asked for: ``--bpm``, else the default for a synthetic waveform and None (the recording's
+    own rate) for a recording."""
+    from skinrender.physio.pulse import DEFAULT_HEART_RATE_BPM
+
+    if opts.heart_rate_bpm is not None or waveform.lower().endswith(".csv"):
+        return opts.heart_rate_bpm
+    return DEFAULT_HEART_RATE_BPM
+
+
+def _check_sampling(src: Source, opts: AnimateOptions, heart_rate_bpm: float) -> None:
+    """The frames' rate (``--fps`` for a still, the video's own) can show ``heart_rate_bpm`` without aliasing
+    (:func:`skinrender.physio.pulse.check_sampling`)."""
+    from skinrender.physio.pulse import check_sampling
+
+    if src.kind == "image":
+        check_sampling(heart_rate_bpm, opts.fps)
+    else:
+        check_sampling(heart_rate_bpm, float(src.fps), fps_source="the video's rate")
 
 
 def build_components(src: Source, opts: AnimateOptions, comp: dict, t_s: np.ndarray):
@@ -92,13 +119,20 @@ def build_components(src: Source, opts: AnimateOptions, comp: dict, t_s: np.ndar
     from skinrender.physio.pulse import make_pulse
     from skinrender.post.masks import make_mask
 
+    target = _target_bpm(opts, comp["waveform"])
+    if target is not None:
+        _check_sampling(src, opts, target)  # before any work
     if comp["waveform"].lower().endswith(".csv"):
-        pulse = make_pulse(comp["waveform"], t_s, opts.heart_rate_bpm)
+        pulse = make_pulse(comp["waveform"], t_s, target)
     else:
-        pulse = make_pulse(comp["waveform"], t_s, opts.heart_rate_bpm, seed=opts.seed, hrv_sd_ms=opts.hrv_sd_ms,
+        pulse = make_pulse(comp["waveform"], t_s, target, seed=opts.seed, hrv_sd_ms=opts.hrv_sd_ms,
                            respiration_rate_bpm=opts.respiration_rate_bpm, rsa_depth=opts.rsa_depth)
+    _check_sampling(src, opts, pulse.heart_rate_bpm)  # a recording's own rate, too
     image01 = src.first_frame / np.float32(255.0)
-    mask, mask_info = make_mask(comp["mask"], image01)
+    try:
+        mask, mask_info = make_mask(comp["mask"], image01)
+    except NoFaceError as exc:    # the library's hint names no option; animate's are --mask uniform|FILE
+        raise exc.with_hint(ANIMATE_NO_FACE_HINT) from exc
     if comp["color"].strip().lower() == "physical":
         from skinrender.post.physical import physical_gain
 
@@ -142,10 +176,8 @@ def _appearance(src: Source, opts: AnimateOptions, comp: dict | None, t_s: np.nd
     """Pulse, mask, colour and amplitude of the condition (:func:`build_components`, or ``precomputed``) and the
     composer that applies them; the original condition changes nothing."""
     if comp is None:  # original: unchanged frames, still with a sidecar
-        from skinrender.physio.pulse import HR_MAX_BPM, HR_MIN_BPM
-
-        if not HR_MIN_BPM <= opts.heart_rate_bpm <= HR_MAX_BPM:
-            raise SkinrenderError(f"--bpm must be within {HR_MIN_BPM}-{HR_MAX_BPM}, got {opts.heart_rate_bpm}")
+        if opts.heart_rate_bpm is not None:
+            _check_sampling(src, opts, opts.heart_rate_bpm)  # the same refusal as the other conditions
         return _Appearance(np.zeros_like(t_s), None, np.zeros((src.height, src.width), np.float32), {"method": "none"},
                            np.zeros(3), {"spec": "none"}, 0.0, 0.0, None)
     pulse, mask, mask_info, weights, color_info = (precomputed if precomputed is not None
@@ -193,7 +225,8 @@ def _write_frames(writer: FrameWriter, frames, composer, intensity: np.ndarray, 
         bar.update()
     bar.close()
     if n != n_total:
-        raise SkinrenderError(f"the video ended after {n} of {n_total} frames; is it truncated?")
+        raise SkinrenderError(f"the video has {n} decodable frames of the {n_total} its packets promise; it is "
+                              "truncated or corrupted: re-encode it")
     return t_compose, t_encode
 
 
@@ -205,11 +238,12 @@ def _sidecar(src: Source, opts: AnimateOptions, comp: dict | None, fps: float, t
         "skinrender_version": __version__,
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "input": {"file": src.path.name, "kind": src.kind, "width": src.width, "height": src.height,
-                  "fps": src.fps, "bit_depth": src.bit_depth},
+                  "fps": src.fps, "bit_depth": src.bit_depth, "n_frames": src.n_frames,
+                  "claimed_frames": src.meta.get("claimed_frames")},
         "output": output_description,
         "condition": opts.condition,
         "components": comp,
-        "heart_rate_bpm": float(opts.heart_rate_bpm) if comp is not None else None,
+        "heart_rate_bpm": (look.pulse_dict or {}).get("heart_rate_bpm") if comp is not None else None,
         "fps": fps,
         "n_frames": int(len(t_s)),
         "gamma": look.gamma,
@@ -231,36 +265,56 @@ def _sidecar(src: Source, opts: AnimateOptions, comp: dict | None, fps: float, t
 
 
 def animate(input_path, output_path, opts: AnimateOptions | None = None, *, progress: bool = True,
-            precomputed=None) -> dict:
+            precomputed=None, register: bool = True) -> dict:
     """Animate ``input_path`` into ``output_path``; return the sidecar dict.
 
     ``output_path``: a video file (``.mkv`` lossless 16-bit FFV1, ``.mp4``) or a
     folder name for a frame sequence (``opts.frame_format``: png16, png8, exr).
     ``precomputed``: the ``(pulse, mask, mask_info, weights, color_info)`` of
     :func:`build_components`, to reuse across outputs.
+
+    The output policy (:mod:`skinrender.io.outputs`): the output, and beside a
+    video its sidecar and mask, are checked before any work (an existing one is
+    replaced only with ``opts.overwrite`` and when skinrender wrote it; none may
+    be or contain an input), locked for the run and, complete, recorded as
+    skinrender's (``register=False``: a clip inside a folder output, which its
+    manifest records).
     """
+    opts = opts or AnimateOptions()
+    output = Path(output_path)
+    sidecar_path, mask_path = companion_paths(output)
+    targets = (output, sidecar_path, mask_path) if output.suffix else (output,)
+    inputs = [input_path] + [f for f in (opts.mask, opts.waveform) if f and Path(f).exists()]
+    for p in targets:
+        prepare_output(p, overwrite=opts.overwrite, inputs=inputs)
+    with output_lock(output):
+        for p in targets:                      # again, now that no other run can write them
+            check_replaceable(p, opts.overwrite)
+        return _animate_locked(input_path, output, opts, progress, precomputed, register)
+
+
+def _animate_locked(input_path, output: Path, opts: AnimateOptions, progress: bool, precomputed,
+                    register: bool) -> dict:
+    """:func:`animate` once its outputs are checked and locked."""
     import time
 
     from skinrender.post.masks import save_mask_png16
 
     t_start = time.perf_counter()
-    opts = opts or AnimateOptions()
-    output = Path(output_path)
     sidecar_path, mask_path = companion_paths(output)
-    for p in (output, sidecar_path, mask_path) if output.suffix else (output,):
-        check_output_path(p, opts.overwrite)
     if opts.fps <= 0 or not np.isfinite(opts.fps):
         raise SkinrenderError(f"--fps must be positive, got {opts.fps}")
-    src = open_source(input_path)
+    src = open_source(input_path, accept_short=opts.accept_short)
     t_s = _frame_times(src, opts)
     fps = opts.fps if src.kind == "image" else float(src.fps)
     comp = components(opts.condition, waveform=opts.waveform, mask=opts.mask, color=opts.color)
     look = _appearance(src, opts, comp, t_s, precomputed)
     intensity = intensity_pulse(look.pulse_values)
     writer = FrameWriter(output, fps=fps, width=src.width, height=src.height, frame_format=opts.frame_format,
-                         lossy=opts.lossy, seed=opts.seed)
+                         lossy=opts.lossy, seed=opts.seed, overwrite=opts.overwrite)
     frames = (src.first_frame for _ in range(len(t_s))) if src.kind == "image" else src.frames()
     tmp_side = tmp_mask = None
+    video_renamed = False
     try:
         with writer:
             t_setup = time.perf_counter() - t_start
@@ -274,13 +328,20 @@ def animate(input_path, output_path, opts: AnimateOptions | None = None, *, prog
                 tmp_side, tmp_mask = writer.tmp / sidecar_path.name, writer.tmp / mask_path.name
             tmp_side.write_text(json.dumps(sidecar, indent=2, default=json_default) + "\n")
             save_mask_png16(tmp_mask, look.mask)
-            writer.finish()
-        if output.suffix:
-            os.replace(tmp_side, sidecar_path)
-            os.replace(tmp_mask, mask_path)
+            with interrupts.deferred():        # the clip, its sidecar and its mask appear together
+                writer.finish()
+                video_renamed = bool(output.suffix)
+                if output.suffix:
+                    os.replace(tmp_side, sidecar_path)
+                    os.replace(tmp_mask, mask_path)
+                    tmp_side = tmp_mask = None
+                    for p in (output, sidecar_path, mask_path) if register else ():
+                        record_output(p)
     except BaseException:
         for p in (tmp_side, tmp_mask):
             if p is not None and output.suffix and p.exists():
                 p.unlink()
+        if video_renamed and tmp_side is not None:
+            output.unlink(missing_ok=True)         # never a clip without its ground truth
         raise
     return sidecar

@@ -50,10 +50,13 @@ from skinrender.errors import SkinrenderError
 
 __all__ = [
     "PAPER_GAMMA",
+    "MAX_GREEN_PP_PERCENT",
+    "MAX_CHANGE_CODE_VALUES",
     "Composer",
     "compose",
     "intensity_pulse",
     "check_amplitude",
+    "check_gamma",
     "reference_green",
     "PhotoAmplitude",
     "photo_amplitude",
@@ -64,6 +67,16 @@ __all__ = [
 #: [McDuff2021] Sec. "Color Space": gamma = 0.15 "created variations ... similar to
 #: those in uncompressed videos of real people"; Fig. 1/2 use 5x (0.75).
 PAPER_GAMMA = 0.15
+
+#: Largest ``--green-pp-percent``: 10 % peak to peak at ``M = 1``.  Pulse amplitudes that cameras measure on faces
+#: are a fraction of a percent of the pixel value (W. Verkruysse, L. O. Svaasand, J. S. Nelson, "Remote
+#: plethysmographic imaging using ambient light", Opt. Express 16 (2008) 21434; the paper's default gamma gives
+#: 0.13 % on the astronaut), so 10 % is more than ten times any real one: above it a clip shows no physiological pulse.
+MAX_GREEN_PP_PERCENT = 10.0
+
+#: Largest peak-to-peak change, in 8-bit code values, that ``--gamma`` may give any channel at ``M = 1``: the same
+#: bound, :data:`MAX_GREEN_PP_PERCENT` of the brightest pixel value (255), so it does not depend on the photo.
+MAX_CHANGE_CODE_VALUES = MAX_GREEN_PP_PERCENT / 100.0 * 255.0
 
 _CODE_MAX = 255.0
 _TILE_ROWS = 32  # rows per tile: keeps the per-tile temporary in cache (see benchmarks/bench_compose.py)
@@ -201,9 +214,28 @@ def photo_amplitude(weights, pulse_pp: float, green_value: float, *, gamma=None,
         if gamma is not None:
             raise SkinrenderError("give either --gamma or --green-pp-percent, not both")
         g = gamma_for_green_percent(green_pp_percent, green_value, weights, pulse_pp)
+    elif gamma is None:
+        g = PAPER_GAMMA
     else:
-        g = PAPER_GAMMA if gamma is None else check_amplitude("gamma (--gamma)", gamma)
+        g = check_gamma(gamma, weights, pulse_pp)
     return PhotoAmplitude(g, None, green_percent_for_gamma(g, green_value, weights, pulse_pp))
+
+
+def check_gamma(gamma, weights, pulse_pp: float) -> float:
+    """``--gamma`` as a finite number >= 0 whose strongest channel change at ``M = 1``,
+    ``gamma * max|w| * pp(p)`` code values peak to peak, is at most :data:`MAX_CHANGE_CODE_VALUES`.
+
+    >>> check_gamma(0.15, [0.23, 0.41, 0.36], 3.4)
+    0.15
+    """
+    g = check_amplitude("gamma (--gamma)", gamma)
+    per_gamma = float(np.max(np.abs(np.asarray(weights, dtype=float)))) * float(pulse_pp)
+    if g * per_gamma > MAX_CHANGE_CODE_VALUES:
+        raise SkinrenderError(
+            f"--gamma {g:g} swings the strongest channel by {g * per_gamma:.3g} code values peak to peak at mask 1; "
+            f"at most {MAX_CHANGE_CODE_VALUES:g} ({MAX_GREEN_PP_PERCENT:g} % of 255: face pulses are a fraction of a "
+            f"percent, Verkruysse et al. 2008), i.e. --gamma <= {MAX_CHANGE_CODE_VALUES / per_gamma:.3g} here")
+    return g
 
 
 def gamma_for_green_percent(percent_pp: float, green_value: float, weights, pulse_pp: float) -> float:
@@ -221,6 +253,10 @@ def gamma_for_green_percent(percent_pp: float, green_value: float, weights, puls
     w = np.asarray(weights, dtype=float)
     wc = w[1] if w[1] != 0 else w[np.argmax(np.abs(w))]
     percent_pp = positive_float("the green amplitude (--green-pp-percent, in percent)", percent_pp)
+    if percent_pp > MAX_GREEN_PP_PERCENT:
+        raise SkinrenderError(
+            f"--green-pp-percent {percent_pp:g} is above {MAX_GREEN_PP_PERCENT:g} %: face pulses are a fraction of a "
+            f"percent of the pixel value (Verkruysse et al. 2008); give at most {MAX_GREEN_PP_PERCENT:g}")
     if wc == 0 or pulse_pp <= 0 or green_value <= 0:
         raise SkinrenderError("cannot set a green amplitude: the weights, pulse or green level are zero")
     return float(percent_pp / 100.0 * green_value / (abs(wc) * pulse_pp))

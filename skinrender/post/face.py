@@ -54,7 +54,13 @@ __all__ = [
     "detect_faces",
     "detect_face",
     "rppg_weight_path",
+    "NO_FACE_HINT",
 ]
+
+#: What :func:`detect_face`'s :class:`~skinrender.errors.NoFaceError` says to do, in words that name no
+#: command-line option (each command swaps in its own: ``NoFaceError.with_hint``).
+NO_FACE_HINT = ("use a photo or video with a visible frontal face, or a perfusion mask that needs none "
+                "(the uniform mask or a mask file)")
 
 #: BlazeFace keypoint order (MediaPipe ``FaceKeypoint``): "right"/"left" are the
 #: *subject's* sides, so in an ordinary (unmirrored) photo the right eye has the
@@ -280,8 +286,5 @@ def detect_face(image, *, name: str = "the image", model: str = "auto") -> Face:
     """The largest face in ``image``; :class:`NoFaceError` when there is none."""
     faces = detect_faces(image, model=model)
     if not faces:
-        raise NoFaceError(
-            f"no face found in {name}; use --mask uniform (or a mask file with --mask FILE) "
-            "for images without a detectable face"
-        )
+        raise NoFaceError(f"no face found in {name}", NO_FACE_HINT)
     return faces[0]

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from skinrender.io.atomic import atomic_path, check_output_path
+from skinrender.io.atomic import atomic_path
+from skinrender.io.outputs import prepare_output
 from skinrender.errors import SkinrenderError
 from skinrender.io.images import check_rgb_image
 from skinrender.post.face import Face, detect_face
@@ -72,7 +73,7 @@ def _figure(width_in: float, height_in: float):
 
 
 def _check_png(path: str | os.PathLike, overwrite: bool) -> Path:
-    p = check_output_path(path, overwrite=overwrite)
+    p = prepare_output(path, overwrite=overwrite, what="figure")
     if p.suffix.lower() != ".png":
         raise SkinrenderError(f"figure '{p}' must be a .png file")
     return p

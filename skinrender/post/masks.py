@@ -31,12 +31,17 @@ from pathlib import Path
 
 import numpy as np
 
-from skinrender.errors import SkinrenderError
+from skinrender.errors import NoFaceError, SkinrenderError
 from skinrender.io.atomic import atomic_path
 from skinrender.io.images import check_rgb_image, read_grey_image
-from skinrender.post.face import Face, detect_face
+from skinrender.post.face import NO_FACE_HINT, Face, detect_face
+
+#: What to do when the learned mask finds no skin on a face (no command-line option named: each command
+#: swaps in its own with ``NoFaceError.with_hint``).
+_OTHER_MASK_HINT = "use the skin-segmentation mask, the uniform mask or a mask file instead"
 
 __all__ = [
+    "check_mask",
     "LAYERS",
     "learned_mask",
     "learned_mask_stages",
@@ -217,7 +222,7 @@ def skin_mask(
     bx0, by0, bx1, by1 = np.round(f.box_xyxy).astype(int)
     bx0, by0, bx1, by1 = max(0, bx0), max(0, by0), min(w, bx1), min(h, by1)
     if bx1 - bx0 < 2 or by1 - by0 < 2:
-        raise SkinrenderError("the detected face box lies outside the image; pass a mask file with --mask FILE")
+        raise NoFaceError("the detected face box lies outside the image", NO_FACE_HINT)
     modes, stds = _channel_modes_and_stds(img[by0:by1, bx0:bx1].reshape(-1, 3))
     lo = (modes - half_width_std * stds).astype(np.float32)
     hi = (modes + half_width_std * stds).astype(np.float32)
@@ -461,12 +466,10 @@ def _normalised_mask(m: np.ndarray, gate: np.ndarray, percentile: float) -> tupl
     """``clip(m / P(m where gate > 0.5 and m > 0), 0, 1)`` with ``P`` the ``percentile``-th percentile, and ``P``."""
     support = (gate > 0.5) & (m > 0)
     if not support.any():
-        raise SkinrenderError(
-            "the learned mask is empty on this face (no skin found); use --mask skin, --mask uniform or --mask FILE"
-        )
+        raise NoFaceError("the learned mask is empty on this face (no skin found)", _OTHER_MASK_HINT)
     scale = float(np.percentile(m[support], percentile))
     if not scale > 0:
-        raise SkinrenderError("the learned mask is zero on the face; use --mask skin, --mask uniform or --mask FILE")
+        raise NoFaceError("the learned mask is zero on the face", _OTHER_MASK_HINT)
     return np.clip(m / scale, 0.0, 1.0).astype(np.float32), scale
 
 
@@ -601,6 +604,9 @@ def mask_from_file(path: str | os.PathLike, shape) -> tuple[np.ndarray, dict]:
         raise SkinrenderError(f"mask file '{p}' values must lie in [0, 1], found [{a.min():.4g}, {a.max():.4g}]; "
                               "rescale the mask")
     a = np.clip(a, 0.0, 1.0)
+    if not (a > 0).any():
+        raise SkinrenderError(f"mask file '{p}' has no value above zero: nothing would pulse; save a mask with the "
+                              "perfused skin above 0, or use --mask uniform")
     hm, wm = a.shape
     resized = False
     if (hm, wm) != (h, w):
@@ -625,15 +631,25 @@ def make_mask(spec: str, image, **kwargs) -> tuple[np.ndarray, dict]:
     """
     img = check_rgb_image(image)
     s = str(spec)
-    if s == "learned":
-        return learned_mask(img, **kwargs)
-    if s == "skin":
-        return skin_mask(img, **kwargs)
+    if s in ("learned", "skin"):
+        mask, info = (learned_mask if s == "learned" else skin_mask)(img, **kwargs)
+        return check_mask(mask, f"the {s} mask"), info
     if s == "uniform":
         return uniform_mask(img)
     if not Path(s).exists():
         raise SkinrenderError(f"unknown mask '{s}': use learned, skin, uniform or the path of an existing mask file")
     return mask_from_file(s, img.shape)
+
+
+def check_mask(mask, what: str = "the perfusion mask") -> np.ndarray:
+    """``mask`` as a finite 2-D float32 array in [0, 1] with some value above zero (an all-zero mask would give a
+    clip without a pulse whose sidecar claims one); :class:`SkinrenderError` naming ``what`` otherwise."""
+    m = np.asarray(mask, dtype=np.float32)
+    if m.ndim != 2 or not np.isfinite(m).all() or m.min() < 0 or m.max() > 1:
+        raise SkinrenderError(f"{what} must be a 2-D array of finite values in [0, 1]")
+    if not (m > 0).any():
+        raise SkinrenderError(f"{what} is zero everywhere: nothing would pulse; use another mask")
+    return m
 
 
 def save_mask_png16(path: str | os.PathLike, mask) -> Path:

@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from skinrender.checks import positive_float, positive_int
+from skinrender.checks import bounded_float, finite_float, positive_float, positive_int
 from skinrender.errors import SkinrenderError
 from skinrender.physio.blood import check_amplitude
 
-__all__ = ["render_scene_file", "render_chart_demo", "DEMO_DEFAULTS"]
+__all__ = ["render_scene_file", "render_chart_demo", "DEMO_DEFAULTS", "SKIN_PROPERTY_RANGES"]
 
 #: Small chart sequence for ``skinrender demo``: 1 s at 30 fps, 64x48, 16 spp.
 DEMO_DEFAULTS = {"frames": 30, "fps": 30.0, "heart_rate_bpm": 72.0, "resolution": (64, 48), "spp": 16}
@@ -43,12 +43,52 @@ def _overrides(scene: Path, spp, resolution, amplitude, params: list[str]) -> di
         put("res_h", h, "--resolution")
     if amplitude is not None:
         put("amplitude", check_amplitude(amplitude, "--amplitude"), "--amplitude")
+    uses = _skin_uses(scene)
     for item in params:
         if "=" not in item:
             raise SkinrenderError(f"--param expects NAME=VALUE, got '{item}'")
-        k, v = item.split("=", 1)
-        put(k.strip(), v.strip(), "--param")
+        k, v = (t.strip() for t in item.split("=", 1))
+        put(k, _param_value(k, v, declared.get(k), uses.get(k, set())), "--param")
     return out
+
+
+#: What a scene parameter that feeds a skin BSDF property may hold: the property's meaning in the skin model
+#: (:mod:`skinrender.optics.layers`: melanin and blood are volume fractions, so2 a saturation, perfusion the
+#: mask's [0, 1]; roughness the range ``skinrender.render.skin_plugin.SkinBSDF`` accepts).
+SKIN_PROPERTY_RANGES = {
+    "melanin": (0.0, 1.0, "a volume fraction"),
+    "blood": (0.0, 1.0, "a volume fraction"),
+    "blood_0": (0.0, 1.0, "a volume fraction"),
+    "so2": (0.0, 1.0, "an oxygen saturation is a fraction"),
+    "perfusion": (0.0, 1.0, "a perfusion weight in [0, 1]"),
+    "roughness": (1e-4, 1.0, "the skin BSDF's roughness range"),
+}
+
+
+def _skin_uses(scene: Path) -> dict[str, set[str]]:
+    """``{$parameter: {skin BSDF properties it feeds}}`` of a scene file."""
+    from skinrender.render.scene import skin_property_variables
+
+    uses: dict[str, set[str]] = {}
+    for props in skin_property_variables(scene).values():
+        for prop, names in props.items():
+            for name in names:
+                uses.setdefault(name, set()).add(prop)
+    return uses
+
+
+def _param_value(name: str, text: str, default: str | None, skin_props: set[str]) -> str:
+    """``--param NAME=VALUE`` checked: a finite number where the scene's default is a number, within the range of
+    every skin property it feeds (:data:`SKIN_PROPERTY_RANGES`); the text as given (Mitsuba parses it)."""
+    try:
+        float(default)
+    except (TypeError, ValueError):
+        return text  # a file name or another string parameter
+    v = finite_float(f"--param {name}", text)
+    for prop in sorted(skin_props & set(SKIN_PROPERTY_RANGES)):
+        lo, hi, why = SKIN_PROPERTY_RANGES[prop]
+        bounded_float(f"--param {name}", v, lo, hi, why=f"it sets the skin BSDF's {prop}: {why}")
+    return text
 
 
 def _scene_spp(scene: Path, overrides: dict) -> int:
@@ -62,11 +102,20 @@ def _scene_spp(scene: Path, overrides: dict) -> int:
 
 def render_scene_file(scene: Path, out_dir: Path, *, frames, fps, bpm, waveform, spp, resolution, amplitude, seed, mode,
             variant, params, overwrite, progress) -> dict:
-    from skinrender.physio.pulse import make_pulse
+    """Render ``frames`` frames of a pulse at ``bpm`` through ``scene`` into ``out_dir``; return the sidecar dict.
 
-    frames = positive_int("--frames", frames)
+    ``spp``, ``resolution`` (``"WxH"`` or ``(w, h)``), ``amplitude`` and ``params`` (``["NAME=VALUE", ...]``) set
+    the scene's declared ``<default>`` parameters (None / empty: the scene's own, and for ``$amplitude`` the
+    default of :mod:`skinrender.physio.blood`); a pulse parameter set here that differs from its model default is
+    recorded with source "command line" in the sidecar's ``pulse_parameters``.  ``fps`` in frames per second;
+    ``waveform`` as :func:`skinrender.physio.pulse.make_pulse`; the rest as
+    :func:`skinrender.render.sequence.render_sequence`.
+    """
+    from skinrender.physio.pulse import check_frame_count, check_sampling, make_pulse
+
+    frames = check_frame_count(frames, "--frames")
     fps = positive_float("--fps", fps)
-    bpm = positive_float("--bpm", bpm)
+    bpm = check_sampling(bpm, fps)
     overrides = _overrides(scene, spp, resolution, amplitude, params)
     n_spp = _scene_spp(scene, overrides)
     t_s = np.arange(frames, dtype=np.float64) / fps

@@ -10,10 +10,18 @@
   meshes, bitmaps) is resolved with the scene's ``<default>`` values and the
   overrides and checked *before* loading, so a missing texture is reported by
   name together with the ``$parameter`` to change;
-* a scene Mitsuba refuses is reported with Mitsuba's own message.
+* a scene Mitsuba refuses is reported with Mitsuba's own message;
+* the pulse parameters come from their one owner, :mod:`skinrender.physio.blood`:
+  a scene that declares ``$amplitude`` (``$so2_arterial``) is given
+  ``DEFAULT_AMPLITUDE`` (``DEFAULT_SO2_ARTERIAL``) unless the caller sets it, whatever
+  the XML's ``<default>`` says (:func:`pulse_defaults`), and a caller's value is checked
+  by ``check_amplitude`` (``check_so2``).  The XML keeps its ``<default>`` tags (Mitsuba
+  needs them for ``$amplitude``), with the same values (checked by the tests).
 
 Scene parameters in the XML are ``$name`` references with ``<default name=...
-value=...>`` tags (Mitsuba 3 scene format, "Default parameter values").
+value=...>`` tags (Mitsuba 3 scene format, "Default parameter values").  Values are
+handed to Mitsuba as the Python numbers (or strings) the caller gave; Mitsuba's
+``load_file`` writes each with ``str()`` into the XML.
 """
 
 from __future__ import annotations
@@ -24,10 +32,16 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
+from skinrender import interrupts
 from skinrender.errors import SkinrenderError
+from skinrender.physio.blood import DEFAULT_AMPLITUDE, DEFAULT_SO2_ARTERIAL, check_amplitude, check_so2
 
 __all__ = ["load_scene", "scene_defaults", "referenced_files", "check_referenced_files", "chart_overrides",
-           "CHART_SCENE", "HEAD_TEMPLATE", "scenes_dir", "register_plugins", "parse_resolution"]
+           "CHART_SCENE", "HEAD_TEMPLATE", "scenes_dir", "register_plugins", "parse_resolution", "pulse_defaults",
+           "check_pulse_overrides", "skin_property_variables", "PULSE_PARAMETER_DEFAULTS", "mitsuba_error_line"]
+
+#: Scene parameters whose value the scene loader takes from skinrender.physio.blood unless the caller sets them.
+PULSE_PARAMETER_DEFAULTS = {"amplitude": DEFAULT_AMPLITUDE, "so2_arterial": DEFAULT_SO2_ARTERIAL}
 
 _VAR = re.compile(r"\$([A-Za-z_][A-Za-z0-9_]*)")
 
@@ -52,6 +66,49 @@ def scene_defaults(path: str | os.PathLike) -> dict[str, str]:
     """The ``<default name=... value=...>`` parameters of a scene file."""
     root = _parse(Path(path))
     return {el.get("name"): el.get("value") for el in root.iter("default") if el.get("name")}
+
+
+def pulse_defaults(path: str | os.PathLike) -> dict[str, float]:
+    """``{name: value}`` of :data:`PULSE_PARAMETER_DEFAULTS` for the parameters the scene declares.
+
+    >>> pulse_defaults(scenes_dir() / CHART_SCENE)
+    {'amplitude': 0.01}
+    """
+    declared = scene_defaults(path)
+    return {k: v for k, v in PULSE_PARAMETER_DEFAULTS.items() if k in declared}
+
+
+def check_pulse_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` with ``amplitude`` checked by ``check_amplitude`` and ``so2_arterial`` by ``check_so2``
+    (as numbers); other entries unchanged."""
+    out = dict(overrides)
+    if "amplitude" in out:
+        out["amplitude"] = check_amplitude(out["amplitude"], "scene parameter amplitude")
+    if "so2_arterial" in out:
+        out["so2_arterial"] = check_so2(out["so2_arterial"], "scene parameter so2_arterial")
+    return out
+
+
+def skin_property_variables(path: str | os.PathLike) -> dict[str, dict[str, list[str]]]:
+    """``{bsdf id: {property: [$parameters it uses]}}`` for every ``<bsdf type="skin" id=...>`` of a scene file.
+
+    A property's parameters are the ``$name`` references in its element and everything nested in it
+    (a texture's ``filename``, say); a literal value uses none.
+
+    >>> skin_property_variables(scenes_dir() / CHART_SCENE)["skin_2"]["melanin"]
+    ['melanin_2']
+    """
+    out: dict[str, dict[str, list[str]]] = {}
+    for bsdf in _parse(Path(path)).iter("bsdf"):
+        if bsdf.get("type") != "skin" or not bsdf.get("id"):
+            continue
+        props = {}
+        for child in bsdf:
+            if child.get("name"):
+                refs = {v for el in child.iter() for value in el.attrib.values() for v in _VAR.findall(value)}
+                props[child.get("name")] = sorted(refs)
+        out[bsdf.get("id")] = props
+    return out
 
 
 def _substitute(text: str, values: dict[str, str], path: Path) -> str:
@@ -90,11 +147,12 @@ def check_referenced_files(path: str | os.PathLike, **overrides: Any) -> None:
     """Raise :class:`SkinrenderError` naming every referenced file that does not exist."""
     missing = [(raw, p, names) for raw, p, names in referenced_files(path, **overrides) if not p.is_file()]
     if missing:
-        lines = []
+        items = []
         for raw, p, names in missing:
-            how = f" (set it with {', '.join(n + '=...' for n in names)})" if names else ""
-            lines.append(f"  {p}  [from '{raw}']{how}")
-        raise SkinrenderError(f"scene '{path}' references file(s) that do not exist:\n" + "\n".join(lines))
+            how = f", set it with {', '.join(n + '=...' for n in names)}" if names else ""
+            items.append(f"'{p}' (from '{raw}'{how})")
+        raise SkinrenderError(f"scene '{path}' references file(s) that do not exist: {'; '.join(items)}; create "
+                              "them or fix the paths in the scene")
 
 
 def register_plugins() -> None:
@@ -121,9 +179,10 @@ def register_plugins() -> None:
 def load_scene(path: str | os.PathLike, *, variant: str | None = None, **overrides: Any):
     """Load a scene XML with ``$parameter`` overrides; return the ``mi.Scene``.
 
-    Raises :class:`SkinrenderError` for a missing scene or referenced file,
-    an unknown parameter, an unknown variant or missing libLLVM, or any scene
-    Mitsuba refuses (with Mitsuba's message).
+    ``$amplitude`` and ``$so2_arterial``, where declared, are :data:`PULSE_PARAMETER_DEFAULTS`
+    unless given in ``overrides`` (module docstring).  Raises :class:`SkinrenderError` for a missing
+    scene or referenced file, an unknown parameter, a pulse parameter out of range, an unknown variant
+    or missing libLLVM, or any scene Mitsuba refuses (with Mitsuba's message).
     """
     from skinrender.render.backend import choose_variant, mitsuba
 
@@ -136,15 +195,57 @@ def load_scene(path: str | os.PathLike, *, variant: str | None = None, **overrid
     if unknown:
         raise SkinrenderError(
             f"scene '{path}' has no parameter(s) {unknown}; it declares: {', '.join(sorted(defaults)) or 'none'}")
-    check_referenced_files(path, **overrides)
+    values = {**pulse_defaults(path), **check_pulse_overrides(overrides)}
+    check_referenced_files(path, **values)
     mi = mitsuba(variant)
     register_plugins()
     try:
-        return mi.load_file(str(path), **{k: str(v) for k, v in overrides.items()})
+        return mi.load_file(str(path), **values)
     except Exception as exc:  # Mitsuba raises RuntimeError with its parser/plugin message
-        msg = str(exc).strip()
-        raise SkinrenderError(f"Mitsuba could not load scene '{path}':\n{msg}\n"
-                              "fix the scene file or the parameters passed to it") from exc
+        if interrupts.requested():     # a Ctrl-C inside the loader (a plugin's Python code) comes back wrapped
+            raise KeyboardInterrupt from None
+        raise SkinrenderError(f"Mitsuba could not load scene '{path}': {mitsuba_error_line(str(exc))}; "
+                              f"{_load_error_advice(str(exc), path, overrides)}") from exc
+
+
+#: Mitsuba's source-location tags (``[parser.cpp:451] ``) and Python's exception-class prefixes.
+_SOURCE_TAG = re.compile(r"\[[A-Za-z0-9_.]+:\d+\]\s*")
+_EXCEPTION_PREFIX = re.compile(r"^(?:[A-Za-z_][\w.]*\.)?[A-Z]\w*(?:Error|Exception): ")
+_LINE_REF = re.compile(r"\(line (\d+), col \d+\)")
+
+
+def mitsuba_error_line(text: str, limit: int = 400) -> str:
+    """Mitsuba's multi-line error as one line for people: the source-location tags dropped, and of a Python
+    traceback inside it (a Python plugin that raised) only the line before it and its last line, the error.
+
+    >>> mitsuba_error_line('[parser.cpp:1718] At a.xml (line 2, col 4): failed to instantiate bsdf plugin of '
+    ...                    'type "skin": Traceback (most recent call last):\\n  File "x.py", line 1, in f\\n'
+    ...                    'RuntimeError: [properties.cpp:693] The property "melanin" has the wrong type')
+    'At a.xml (line 2, col 4): failed to instantiate bsdf plugin of type "skin": The property "melanin" has the wrong type'
+    """
+    head, sep, tail = str(text).partition("Traceback (most recent call last):")
+    if sep:
+        last = [ln.strip() for ln in tail.splitlines() if ln.strip()]
+        head = head.rstrip() + " " + _EXCEPTION_PREFIX.sub("", last[-1] if last else "")
+    lines = [_SOURCE_TAG.sub("", ln).strip() for ln in head.splitlines()]
+    one = " ".join(ln for ln in lines if ln).strip() or "no message"
+    return one if len(one) <= limit else one[: limit - 3] + "..."
+
+
+def _load_error_advice(text: str, path: Path, overrides: dict[str, Any]) -> str:
+    """What to do about a scene Mitsuba refused: the scene line it names, and the caller's parameters used there."""
+    m = _LINE_REF.search(text)
+    if not m:
+        return f"fix the scene file '{path}' or the parameters passed to it"
+    try:
+        line = path.read_text(encoding="utf-8", errors="replace").splitlines()[int(m.group(1)) - 1]
+    except (OSError, IndexError):
+        line = ""
+    given = [f"{n}={overrides[n]!r}" for n in dict.fromkeys(_VAR.findall(line)) if n in overrides]
+    if given:
+        return (f"line {m.group(1)} of '{path}' uses {', '.join(given)}: check that value or fix "
+                "the scene there")
+    return f"fix line {m.group(1)} of the scene file '{path}' or the parameters passed to it"
 
 
 def chart_overrides() -> dict[str, float]:

@@ -35,7 +35,10 @@ Output, in ``out_dir``:
   attributes ``frame_index``, ``t_s``, ``pulse``, ``heart_rate_bpm``,
   ``sequence_id`` (hash of the parameter set), ``mode``, ``spp``, ``seed``;
 * ``sequence.json`` : all parameters, versions, and per-frame ``t_s``/``pulse``
-  with a ``complete`` flag, rewritten atomically after every frame (in fast
+  with a ``complete`` flag; ``parameters.pulse_parameters`` records, per skin
+  BSDF, the amplitude, arterial so2, baseline so2 and blood fraction the BSDF
+  held, each with its source ("default", "scene" or "command line",
+  :mod:`skinrender.render.pulse_record`); rewritten atomically after every frame (in fast
   mode at most once a second, and always at the end or on an interruption).
 
 AOVs are point-sampled once at pixel centres (primary rays, no filtering):
@@ -47,11 +50,16 @@ so it is evaluated at ``p = 0`` and ``p = 1`` and per frame
 A run interrupted by Ctrl-C or a crash restarts where it stopped: frames that
 are complete and carry the same ``sequence_id`` are kept, leftovers of
 half-written files are removed, and a folder holding a different parameter
-set is refused (use a new folder or ``overwrite=True``).
+set is refused (use a new folder or ``overwrite=True``).  The folder's
+``.skinrender-output.json`` (:data:`skinrender.io.outputs.MANIFEST`) lists the
+sidecar and every frame on disk: ``overwrite=True`` replaces only a folder in
+which every file is listed there or named by the sidecar
+(:func:`check_sequence_folder`), and one run at a time writes a folder.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -62,13 +70,19 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from skinrender import interrupts
 from skinrender.io.atomic import json_default, write_json_atomic
-from skinrender.errors import SkinrenderError
+from skinrender.errors import Interrupted, SkinrenderError
 from skinrender.io.exr import read_exr, write_exr
+from skinrender.io.outputs import (MANIFEST, folder_files, is_partial_name, manifest_files, output_lock,
+                                   prepare_output, record_files)
+from skinrender.render.budget import check_sequence_size
+from skinrender.render.integrator import set_opaque
 
 __all__ = [
     "PulseDrive", "render_sequence", "synthesize_frame", "AOV_NAMES", "SIDECAR", "frame_name",
     "find_pulse_keys", "SEQUENCE_FORMAT", "pulse_drives", "set_pulse", "sequence_integrator", "render_aovs",
+    "render_at_pulses", "check_sequence_folder", "sequence_output",
 ]
 
 #: AOVs :func:`render_sequence` can add to each frame.
@@ -173,17 +187,10 @@ def _pulse_record(pulse) -> dict:
 
 # --------------------------------------------------------------------------- mitsuba helpers
 
-def _set_opaque(mi, dr, params, key: str, value: float) -> None:
-    current = params[key]
-    new = type(current)(value) if not isinstance(current, (int, float)) else mi.Float(value)
-    dr.make_opaque(new)
-    params[key] = new
-
-
 def set_pulse(mi, dr, params, drives: Sequence[PulseDrive], p: float) -> None:
     """Set every driven scene parameter for pulse value ``p`` and update the scene once."""
     for d in drives:
-        _set_opaque(mi, dr, params, d.key, d.value(p))
+        set_opaque(mi, dr, params, d.key, d.value(p))
     params.update()
 
 
@@ -275,6 +282,34 @@ def render_aovs(mi, dr, scene, params, drives, aovs: Sequence[str]) -> tuple[dic
     return out, blood_lin
 
 
+def render_at_pulses(scene, pulses: Sequence[float], *, spp: int, seed: int,
+                     aovs: Sequence[str] = ("skin_mask", "perfusion")) -> dict:
+    """Same-seed renders of a loaded scene at a few pulse values, with its AOVs and skin pulse parameters.
+
+    Every traversed ``*.pulse`` key is driven (``value = p``); each image is
+    ``mi.render(scene, params, integrator=prb_fwd, seed=seed, spp=spp)`` (correlated sampling, no Russian
+    roulette, as :func:`render_sequence`).  Returns ``{"images": {p: (H, W, 3) float64 linear sRGB},
+    "aovs": {name: (H, W)}`` (:func:`render_aovs`), ``"pulse_parameters": {bsdf id: {property: value}}``
+    (:func:`skinrender.render.pulse_record.read_pulse_parameters`), ``"variant": str}``.
+    """
+    from skinrender.render.backend import active_mitsuba
+    from skinrender.render.pulse_record import read_pulse_parameters, skin_bsdfs
+
+    mi = active_mitsuba()  # the variant the scene was loaded with
+    import drjit as dr
+
+    params = mi.traverse(scene)
+    drives = pulse_drives(find_pulse_keys(params))
+    static, _ = render_aovs(mi, dr, scene, params, drives, aovs)
+    integrator, _ = sequence_integrator(scene)
+    images = {}
+    for p in pulses:
+        set_pulse(mi, dr, params, drives, p)
+        images[p] = np.array(mi.render(scene, params, integrator=integrator, seed=seed, spp=spp), np.float64)[..., :3]
+    return {"images": images, "aovs": static, "variant": mi.variant(),
+            "pulse_parameters": {i: read_pulse_parameters(params, key) for i, key in skin_bsdfs(params).items()}}
+
+
 # --------------------------------------------------------------------------- sidecar / resume
 
 def _hash(parameters: Mapping) -> str:
@@ -302,6 +337,50 @@ def _clear_outputs(out_dir: Path) -> None:
     _clean_partials(out_dir)
 
 
+def _record(out_dir: Path, done: Iterable[int]) -> None:
+    """List the sidecar and the finished frames in the folder's MANIFEST (:func:`check_sequence_folder`)."""
+    record_files(out_dir, [SIDECAR, *(frame_name(i) for i in sorted(done))])
+
+
+def _foreign_files(out_dir: Path) -> list[str]:
+    """Files in ``out_dir`` that are not skinrender's: neither listed (same size) in its MANIFEST nor the sidecar
+    or a frame that the sidecar names; without a manifest every file is foreign."""
+    files = folder_files(out_dir)
+    listed = manifest_files(out_dir)
+    if listed is None:
+        return sorted(files)
+    named = {SIDECAR}
+    try:
+        side = json.loads((out_dir / SIDECAR).read_text())
+        if side.get("format") == SEQUENCE_FORMAT:
+            named |= {frame_name(int(f["index"])) for f in side.get("frames", [])}
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        pass
+    return [k for k, size in files.items() if k not in named and listed.get(k) != size]
+
+
+def check_sequence_folder(out_dir: str | os.PathLike, overwrite: bool = False) -> None:
+    """The output policy (:mod:`skinrender.io.outputs`) for an existing sequence folder, before any work.
+
+    A folder is skinrender's when every file in it is listed in its MANIFEST or is the sidecar or a frame the
+    sidecar names.  ``overwrite`` replaces only such a folder; without it, a folder with a sidecar is resumed
+    (:func:`render_sequence`) and one without is used only when it holds nothing but skinrender's files.
+    """
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SkinrenderError(f"output '{out_dir}' is a file; give a folder for the frames")
+    if not out_dir.is_dir():
+        return
+    foreign = _foreign_files(out_dir)
+    shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+    if foreign and overwrite:
+        raise SkinrenderError(f"output '{out_dir}' holds files not written by skinrender ({shown}); --overwrite "
+                              "replaces only skinrender's own sequence: choose another folder")
+    if foreign and not (out_dir / SIDECAR).exists():
+        raise SkinrenderError(f"output '{out_dir}' exists and holds files that are not a skinrender sequence "
+                              f"({shown}); choose a new folder")
+
+
 def _diff(old: Mapping, new: Mapping) -> list[str]:
     keys = sorted(set(old) | set(new))
     return [k for k in keys if json.dumps(old.get(k), sort_keys=True, default=json_default)
@@ -327,6 +406,7 @@ def _prepare_dir(out_dir: Path, parameters: dict, sequence_id: str, resume: bool
             raise SkinrenderError(f"the folder '{out_dir.parent}' for output '{out_dir}' does not exist; create it first")
         out_dir.mkdir()
         return set()
+    check_sequence_folder(out_dir, overwrite)      # again, under the lock
     if overwrite:
         _clear_outputs(out_dir)
         return set()
@@ -363,6 +443,127 @@ def _prepare_dir(out_dir: Path, parameters: dict, sequence_id: str, resume: bool
 
 # --------------------------------------------------------------------------- main entry
 
+def _checked_request(mode: str, spp: int, aovs: Sequence[str], anchors: Sequence[float]) -> tuple[float, ...]:
+    """Refuse an unknown mode, AOV or spp < 1; return the anchors as floats (at least one)."""
+    if mode not in ("fast", "exact"):
+        raise SkinrenderError(f"unknown mode '{mode}'; use 'fast' or 'exact'")
+    if int(spp) < 1:
+        raise SkinrenderError(f"spp must be >= 1 (got {spp})")
+    bad = [a for a in aovs if a not in AOV_NAMES]
+    if bad:
+        raise SkinrenderError(f"unknown AOV(s) {bad}; choose from {', '.join(AOV_NAMES)}")
+    anchors = tuple(float(a) for a in anchors)
+    if not anchors:
+        raise SkinrenderError("the fast path needs at least one anchor pulse value (default 0)")
+    return anchors
+
+
+def _open_scene(scene_or_path, variant: str | None, scene_overrides: Mapping[str, Any]):
+    """``(scene, sidecar description, skin property -> $parameters of the file or None)``."""
+    if not isinstance(scene_or_path, (str, os.PathLike)):
+        return scene_or_path, {"path": None, "description": "in-memory mi.Scene"}, None
+    from skinrender.render.scene import load_scene, skin_property_variables
+
+    scene_path = Path(scene_or_path)
+    scene = load_scene(scene_path, variant=variant, **dict(scene_overrides))
+    desc = {"path": str(scene_path), "sha256": hashlib.sha256(scene_path.read_bytes()).hexdigest(),
+            "overrides": {k: str(v) for k, v in scene_overrides.items()}}
+    return scene, desc, skin_property_variables(scene_path)
+
+
+def _scene_drives(params, keys) -> list[PulseDrive]:
+    """The pulse drives of ``keys`` (default: every ``*.pulse`` key), each present in ``params``."""
+    drives = pulse_drives(keys if keys is not None else find_pulse_keys(params))
+    missing = [d.key for d in drives if d.key not in params]
+    if missing:
+        raise SkinrenderError(f"scene parameter(s) {missing} not found; pulse-driven keys available: "
+                              f"{find_pulse_keys(params) or 'none'}")
+    return drives
+
+
+@dataclass
+class _Run:
+    """What the frame loop of :func:`render_sequence` needs."""
+
+    mi: Any
+    dr: Any
+    scene: Any
+    params: Any
+    drives: list[PulseDrive]
+    integrator: Any
+    mode: str
+    spp: int
+    seed: int
+    sequence_id: str
+    static: dict
+    blood_lin: dict
+    anchor_imgs: dict
+
+    def image(self, p: float) -> np.ndarray:
+        """The frame's linear sRGB image at pulse ``p``: rendered (exact) or synthesised from the nearest anchor."""
+        if self.mode == "exact":
+            set_pulse(self.mi, self.dr, self.params, self.drives, p)
+            return np.array(self.integrator.render(self.scene, seed=self.seed, spp=self.spp), np.float32)
+        anchors = np.array(list(self.anchor_imgs))
+        a = float(anchors[np.argmin(np.abs(anchors - p))])
+        I_a, G_a = self.anchor_imgs[a]
+        return synthesize_frame(I_a, G_a, p - a).astype(np.float32)
+
+    def write_frame(self, path: Path, i: int, t_s: float, p: float, hr_bpm: float) -> None:
+        """Write frame ``i`` (colour, static AOVs, blood at ``p``) with its header attributes."""
+        img = self.image(p)
+        channels = {"R": img[..., 0], "G": img[..., 1], "B": img[..., 2]}
+        channels.update(self.static)
+        if self.blood_lin:
+            channels["blood"] = self.blood_lin["blood0"] + np.float32(p) * self.blood_lin["dblood_dp"]
+        attrs = {"frame_index": i, "t_s": t_s, "pulse": p, "heart_rate_bpm": hr_bpm,
+                 "sequence_id": self.sequence_id, "mode": self.mode, "spp": self.spp, "seed": self.seed,
+                 "variant": self.mi.variant(), "colorspace": "linear sRGB (Rec. 709 primaries, D65 white)"}
+        write_exr(path, channels, attrs)
+
+
+def _anchor_renders(run: _Run, anchors: Sequence[float]) -> dict[float, tuple[np.ndarray, np.ndarray]]:
+    """``{a: (I_a, G_a)}``: same-seed primal and pulse derivative at every anchor (fast mode)."""
+    from skinrender.render.integrator import render_pulse_derivative
+
+    drive = [(d.key, d.base, d.slope) for d in run.drives]
+    return {a: render_pulse_derivative(run.scene, run.params, drive, spp=run.spp, seed=run.seed, pulse=a,
+                                       integrator=run.integrator) for a in anchors}
+
+
+def _render_frames(run: _Run, out_dir: Path, sidecar: dict, done: set[int], progress: bool,
+                   on_frame: Callable[[int], None] | None) -> None:
+    """Render every frame not in ``done``, recording each in ``sidecar`` (rewritten as the module docstring says)."""
+    from tqdm.auto import tqdm
+
+    frames = sidecar["frames"]
+    n = len(frames)
+    last_write = time.monotonic()
+    bar = tqdm(total=n, initial=len(done), disable=not progress, desc=f"render ({run.mode})", unit="frame")
+    try:
+        for i, fr in enumerate(frames):
+            if i in done:
+                continue
+            interrupts.raise_if_interrupted()       # also a Ctrl-C that Dr.Jit or a callback swallowed
+            run.write_frame(out_dir / frame_name(i), i, fr["t_s"], fr["pulse"], fr["heart_rate_bpm"])
+            done.add(i)
+            fr["complete"] = True
+            sidecar["complete"] = len(done) == n
+            now = time.monotonic()
+            if run.mode == "exact" or now - last_write >= SIDECAR_INTERVAL_S or sidecar["complete"]:
+                write_json_atomic(out_dir / SIDECAR, sidecar)
+                _record(out_dir, done)
+                last_write = now
+            bar.update(1)
+            if on_frame is not None:
+                on_frame(i)
+    finally:
+        bar.close()
+        with interrupts.deferred():                 # record every finished frame, also on Ctrl-C
+            write_json_atomic(out_dir / SIDECAR, sidecar)
+            _record(out_dir, done)
+
+
 def render_sequence(
     scene_or_path,
     out_dir: str | os.PathLike,
@@ -385,59 +586,104 @@ def render_sequence(
     """Render ``pulse`` through ``scene_or_path`` into ``out_dir``; return the final sidecar dict.
 
     ``scene_or_path``: a loaded ``mi.Scene`` or a scene XML path (loaded with
-    :func:`skinrender.render.scene.load_scene` and ``scene_overrides``).
+    :func:`skinrender.render.scene.load_scene` and ``scene_overrides``, the
+    parameters the caller sets: the command line's).
     ``pulse``: an object with ``t_s``, ``value`` (unitless, systole positive)
     and ``heart_rate_bpm`` (e.g. :func:`skinrender.physio.pulse.make_pulse`).
     ``keys``: parameters to drive (default: every traversed ``*.pulse`` key).
     ``mode``: ``"fast"`` (anchors + forward derivative) or ``"exact"``.
     ``on_frame(index)`` is called after each frame is on disk and recorded.
+    The sidecar's ``parameters.pulse_parameters`` holds what every skin BSDF
+    rendered with (:func:`skinrender.render.pulse_record.pulse_parameter_record`).
+
+    The output policy (:mod:`skinrender.io.outputs`): ``out_dir`` is checked before any work
+    (:func:`check_sequence_folder`), locked for the run (a second run on it fails at once) and its MANIFEST
+    lists every frame on disk.  When the run fails or is interrupted before its first frame, a folder it
+    created is removed again; a Ctrl-C after that raises :class:`~skinrender.errors.Interrupted` saying how
+    many frames were kept for resuming.
     """
-    from tqdm.auto import tqdm
+    out_dir = Path(out_dir)
+    n_frames = _pulse_arrays(pulse)[0].size
+    scene_file = [scene_or_path] if isinstance(scene_or_path, (str, os.PathLike)) else []
+    with sequence_output(out_dir, overwrite, n_frames, inputs=scene_file):
+        return _render_sequence(scene_or_path, out_dir, pulse, spp=spp, seed=seed, mode=mode, keys=keys,
+                                aovs=aovs, anchors=anchors, progress=progress, resume=resume,
+                                overwrite=overwrite, variant=variant, scene_overrides=scene_overrides,
+                                extra_parameters=extra_parameters, on_frame=on_frame)
 
+
+@contextlib.contextmanager
+def sequence_output(out_dir: str | os.PathLike, overwrite: bool, n_frames: int, *, inputs: Iterable = ()):
+    """The output policy of a sequence folder around the work that fills it (:func:`render_sequence`, and
+    :func:`skinrender.avatar.render.render_avatar` around it): checked before any work
+    (:func:`skinrender.io.outputs.prepare_output`, :func:`check_sequence_folder`), locked for the run; when the
+    work fails or is interrupted before the first frame, a folder it created is removed with skinrender's files
+    in it (those its MANIFEST lists); a Ctrl-C after that raises :class:`~skinrender.errors.Interrupted`."""
+    out_dir = Path(out_dir)
+    prepare_output(out_dir, overwrite=overwrite, inputs=inputs, what="output folder", existing_ok=True)
+    check_sequence_folder(out_dir, overwrite)
+    with output_lock(out_dir):
+        created = not out_dir.exists()
+        try:
+            yield out_dir
+        except BaseException as exc:
+            _after_failure(out_dir, created, n_frames, exc)
+            raise
+
+
+def _frames_kept(out_dir: Path) -> int:
+    try:
+        return sum(bool(f.get("complete")) for f in json.loads((out_dir / SIDECAR).read_text())["frames"])
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return 0
+
+
+def _after_failure(out_dir: Path, created: bool, n_frames: int, exc: BaseException) -> None:
+    """After ``exc`` stopped :func:`render_sequence`: remove a folder it created that holds no frame yet, and turn
+    a Ctrl-C (also one a library wrapped in another exception) into KeyboardInterrupt (nothing kept) or
+    :class:`~skinrender.errors.Interrupted` (frames kept for resuming); other errors go on as they are."""
+    interrupted = interrupts.requested() or isinstance(exc, Interrupted)
+    kept = _frames_kept(out_dir)
+    if created and kept == 0:
+        ours = {SIDECAR, MANIFEST, *(manifest_files(out_dir) or {})}
+        for p in out_dir.iterdir() if out_dir.is_dir() else ():
+            if (p.name in ours or is_partial_name(p.name)) and not p.is_dir():
+                p.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            out_dir.rmdir()
+        if interrupted and (isinstance(exc, Interrupted) or not isinstance(exc, KeyboardInterrupt)):
+            raise KeyboardInterrupt from None      # nothing was kept
+        return
+    if interrupted and not isinstance(exc, Interrupted):
+        raise Interrupted(f"{kept} of {n_frames} frames kept in {out_dir}; rerun the same command to "
+                          "resume") from None
+
+
+def _render_sequence(scene_or_path, out_dir: Path, pulse, *, spp, seed, mode, keys, aovs, anchors, progress,
+                     resume, overwrite, variant, scene_overrides, extra_parameters, on_frame) -> dict:
+    """:func:`render_sequence` once its folder is checked and locked."""
     from skinrender.render.backend import mitsuba
+    from skinrender.render.pulse_record import pulse_parameter_record
 
-    if mode not in ("fast", "exact"):
-        raise SkinrenderError(f"unknown mode '{mode}'; use 'fast' or 'exact'")
-    if int(spp) < 1:
-        raise SkinrenderError(f"spp must be >= 1 (got {spp})")
-    bad = [a for a in aovs if a not in AOV_NAMES]
-    if bad:
-        raise SkinrenderError(f"unknown AOV(s) {bad}; choose from {', '.join(AOV_NAMES)}")
-    anchors = tuple(float(a) for a in anchors)
-    if not anchors:
-        raise SkinrenderError("the fast path needs at least one anchor pulse value (default 0)")
+    anchors = _checked_request(mode, spp, aovs, anchors)
     t_s, values, hr = _pulse_arrays(pulse)
-    n = t_s.size
-
     mi = mitsuba(variant)
     import drjit as dr
 
-    if isinstance(scene_or_path, (str, os.PathLike)):
-        from skinrender.render.scene import load_scene
-
-        scene_path = Path(scene_or_path)
-        scene = load_scene(scene_path, variant=variant, **dict(scene_overrides or {}))
-        scene_desc = {"path": str(scene_path), "sha256": hashlib.sha256(scene_path.read_bytes()).hexdigest(),
-                      "overrides": {k: str(v) for k, v in (scene_overrides or {}).items()}}
-    else:
-        scene = scene_or_path
-        scene_desc = {"path": None, "description": "in-memory mi.Scene"}
+    scene_overrides = dict(scene_overrides or {})
+    scene, scene_desc, property_variables = _open_scene(scene_or_path, variant, scene_overrides)
+    check_sequence_size(*_film_size(scene), int(spp), len(anchors) if mode == "fast" else 0)  # before any work
     params = mi.traverse(scene)
-    drives = pulse_drives(keys if keys is not None else find_pulse_keys(params))
-    missing = [d.key for d in drives if d.key not in params]
-    if missing:
-        raise SkinrenderError(f"scene parameter(s) {missing} not found; pulse-driven keys available: "
-                              f"{find_pulse_keys(params) or 'none'}")
+    drives = _scene_drives(params, keys)
     integrator, max_depth = sequence_integrator(scene)
-    w, h = _film_size(scene)
-
     parameters = {
         "format": SEQUENCE_FORMAT,
         "scene": scene_desc,
-        "mode": mode, "spp": int(spp), "seed": int(seed), "resolution": [w, h],
+        "mode": mode, "spp": int(spp), "seed": int(seed), "resolution": list(_film_size(scene)),
         "variant": mi.variant(),
         "integrator": {"type": "prb_fwd", "max_depth": max_depth, "rr_depth": max_depth + 1},
         "drive": [{"key": d.key, "base": d.base, "slope": d.slope} for d in drives],
+        "pulse_parameters": pulse_parameter_record(params, property_variables, scene_overrides),
         "anchors": list(anchors) if mode == "fast" else None,
         "aovs": list(aovs),
         "pulse": _pulse_record(pulse),
@@ -448,66 +694,20 @@ def render_sequence(
     sequence_id = _hash(parameters)
     out_dir = Path(out_dir)
     done = _prepare_dir(out_dir, parameters, sequence_id, resume, overwrite)
-
     sidecar = {
-        "format": SEQUENCE_FORMAT,
-        "sequence_id": sequence_id,
-        "parameters": parameters,
-        "versions": _versions(mi, dr),
-        "n_frames": n,
+        "format": SEQUENCE_FORMAT, "sequence_id": sequence_id, "parameters": parameters,
+        "versions": _versions(mi, dr), "n_frames": t_s.size,
         "frames": [{"index": i, "file": frame_name(i), "t_s": float(t_s[i]), "pulse": float(values[i]),
-                    "heart_rate_bpm": float(hr[i]), "complete": i in done} for i in range(n)],
-        "complete": len(done) == n,
+                    "heart_rate_bpm": float(hr[i]), "complete": i in done} for i in range(t_s.size)],
+        "complete": len(done) == t_s.size,
     }
     write_json_atomic(out_dir / SIDECAR, sidecar)
-    if len(done) == n:
+    _record(out_dir, done)
+    if sidecar["complete"]:
         return sidecar
-
     static, blood_lin = render_aovs(mi, dr, scene, params, drives, aovs)
-
-    anchor_imgs: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+    run = _Run(mi, dr, scene, params, drives, integrator, mode, int(spp), int(seed), sequence_id, static, blood_lin, {})
     if mode == "fast":
-        from skinrender.render.integrator import render_pulse_derivative
-
-        for a in anchors:
-            anchor_imgs[a] = render_pulse_derivative(
-                scene, params, [(d.key, d.base, d.slope) for d in drives], spp=int(spp), seed=int(seed),
-                pulse=a, integrator=integrator)
-        anchor_arr = np.array(anchors)
-
-    last_write = time.monotonic()
-    bar = tqdm(total=n, initial=len(done), disable=not progress, desc=f"render ({mode})", unit="frame")
-    try:
-        for i in range(n):
-            if i in done:
-                continue
-            p = float(values[i])
-            if mode == "exact":
-                set_pulse(mi, dr, params, drives, p)
-                img = np.array(integrator.render(scene, seed=int(seed), spp=int(spp)), np.float32)
-            else:
-                a = float(anchor_arr[np.argmin(np.abs(anchor_arr - p))])
-                I_a, G_a = anchor_imgs[a]
-                img = synthesize_frame(I_a, G_a, p - a).astype(np.float32)
-            channels = {"R": img[..., 0], "G": img[..., 1], "B": img[..., 2]}
-            channels.update(static)
-            if blood_lin:
-                channels["blood"] = blood_lin["blood0"] + np.float32(p) * blood_lin["dblood_dp"]
-            attrs = {"frame_index": i, "t_s": float(t_s[i]), "pulse": p, "heart_rate_bpm": float(hr[i]),
-                     "sequence_id": sequence_id, "mode": mode, "spp": int(spp), "seed": int(seed),
-                     "variant": mi.variant(), "colorspace": "linear sRGB (Rec. 709 primaries, D65 white)"}
-            write_exr(out_dir / frame_name(i), channels, attrs)
-            done.add(i)
-            sidecar["frames"][i]["complete"] = True
-            sidecar["complete"] = len(done) == n
-            now = time.monotonic()
-            if mode == "exact" or now - last_write >= SIDECAR_INTERVAL_S or sidecar["complete"]:
-                write_json_atomic(out_dir / SIDECAR, sidecar)
-                last_write = now
-            bar.update(1)
-            if on_frame is not None:
-                on_frame(i)
-    finally:
-        bar.close()
-        write_json_atomic(out_dir / SIDECAR, sidecar)  # record every finished frame, also on Ctrl-C
+        run.anchor_imgs = _anchor_renders(run, anchors)
+    _render_frames(run, out_dir, sidecar, done, progress, on_frame)
     return sidecar

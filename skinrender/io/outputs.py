@@ -1,0 +1,304 @@
+"""The one output policy of every command: what may be written where, and what ``--overwrite`` may replace.
+
+Rules (the README's "Promises"):
+
+1. **Check before work.** :func:`prepare_output` runs before any long work: the parent folder must exist, be a folder
+   and be writable (``access(2)``, which changes nothing); ``.``, ``..`` and the working folder's ancestors are never
+   outputs; an output may not be, or contain, one of the command's inputs.
+2. **Overwrite only what skinrender wrote.** Every completed output is recorded (:func:`record_output`): a folder
+   output carries :data:`MANIFEST` listing the files skinrender wrote into it (with sizes); a file output is listed in
+   :data:`REGISTRY` of its folder. ``--overwrite`` replaces an existing output only if that record says skinrender
+   wrote it and nothing was added, removed or resized since; anything else is refused with a message, never emptied.
+3. **One writer at a time.** :func:`output_lock` takes an exclusive ``flock`` on a lock file beside the output for the
+   whole run, so a second run on the same output fails at once.
+4. **No debris.** Temporary names carry the writer's process id (:func:`skinrender.io.atomic.temporary_name`); the
+   next run on the same output removes those of processes that no longer exist (:func:`clean_stale_partials`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import json
+import os
+import re
+import shutil
+import uuid
+from pathlib import Path
+from typing import Iterable, Iterator
+
+from skinrender import interrupts
+from skinrender.errors import SkinrenderError
+
+__all__ = ["MANIFEST", "REGISTRY", "prepare_output", "owned_by_skinrender", "record_output", "forget_output",
+           "output_lock", "clean_stale_partials", "check_not_an_input", "check_replaceable", "manifest_files",
+           "record_files", "folder_files", "is_partial_name"]
+
+#: Inside a folder output: the files skinrender wrote there.
+MANIFEST = ".skinrender-output.json"
+#: In the folder of file outputs: the files skinrender wrote there.
+REGISTRY = ".skinrender-outputs.json"
+
+#: Temporary names of :mod:`skinrender.io.atomic` (``.<stem>.part-<pid>-<8 hex>[suffix]``, ``.old-`` for a
+#: replaced folder): the stem, and the process id that tells whether the writer still runs.
+_PARTIAL = re.compile(r"^\.(?P<stem>.*)\.(?:part|old)-(?P<pid>\d+)-[0-9a-f]{8}")
+
+
+def is_partial_name(name: str) -> bool:
+    """Whether ``name`` is a temporary name of a skinrender writer (:func:`skinrender.io.atomic.temporary_name`).
+
+    >>> is_partial_name(".clip.part-123-0badcafe.mkv"), is_partial_name("clip.mkv")
+    (True, False)
+    """
+    return _PARTIAL.match(name) is not None
+
+
+def _snapshot(folder: Path) -> dict[str, int]:
+    """Relative path -> size of every file and symbolic link under ``folder`` (links are never followed; a link
+    counts -1), leaving out the manifest and skinrender's temporary files."""
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(folder):
+        for name in filenames + [d for d in dirnames if os.path.islink(os.path.join(dirpath, d))]:
+            p = Path(dirpath) / name
+            if name == MANIFEST or is_partial_name(name):
+                continue
+            out[p.relative_to(folder).as_posix()] = -1 if p.is_symlink() else p.lstat().st_size
+    return dict(sorted(out.items()))
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.stem}.part-{os.getpid()}-{uuid.uuid4().hex[:8]}{path.suffix}")
+    try:
+        tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def owned_by_skinrender(target: str | os.PathLike) -> bool:
+    """Whether ``target`` is an output skinrender completed and nobody changed since (module docstring, rule 2)."""
+    target = Path(target)
+    if target.is_symlink():
+        return False
+    if target.is_dir():
+        listed = manifest_files(target)
+        return bool(listed) and listed == _snapshot(target)
+    if target.is_file():
+        files = _read_json(target.parent / REGISTRY).get("files")
+        entry = files.get(target.name) if isinstance(files, dict) else None
+        return entry is not None and entry == target.stat().st_size
+    return False
+
+
+def record_output(target: str | os.PathLike) -> None:
+    """Record a completed output as skinrender's: a folder gets its :data:`MANIFEST` (call before its final
+    rename, as :func:`skinrender.io.atomic.commit_dir` does), a file its entry in the folder's :data:`REGISTRY`
+    (call after its final rename; entries of files that are gone are dropped)."""
+    target = Path(target)
+    if target.is_dir():
+        _write_json(target / MANIFEST, {"writer": "skinrender", "files": _snapshot(target)})
+    elif target.is_file():
+        reg_path = target.parent / REGISTRY
+        reg = _read_json(reg_path)
+        files = reg.get("files", {}) if isinstance(reg.get("files"), dict) else {}
+        files = {k: v for k, v in files.items() if (target.parent / str(k)).is_file()}
+        files[target.name] = target.stat().st_size
+        _write_json(reg_path, {"writer": "skinrender", "files": files})
+
+
+def folder_files(folder: str | os.PathLike) -> dict[str, int]:
+    """Relative path -> size of every file and link in ``folder`` (links -1), without the manifest and
+    skinrender's temporary files: what :data:`MANIFEST` is compared with."""
+    return _snapshot(Path(folder))
+
+
+def manifest_files(folder: str | os.PathLike) -> dict[str, int] | None:
+    """The files (relative path -> size) the :data:`MANIFEST` of ``folder`` lists, or None without a manifest
+    that skinrender wrote."""
+    manifest = _read_json(Path(folder) / MANIFEST)
+    files = manifest.get("files")
+    if manifest.get("writer") != "skinrender" or not isinstance(files, dict):
+        return None
+    return files
+
+
+def record_files(folder: str | os.PathLike, names: Iterable[str]) -> None:
+    """Add ``names`` (relative paths of files skinrender just wrote into ``folder``) to its :data:`MANIFEST`,
+    keeping the entries of files that still exist; for folders written piece by piece (resumable sequences)."""
+    folder = Path(folder)
+    files = {k: v for k, v in (manifest_files(folder) or {}).items() if (folder / k).is_file()}
+    for name in names:
+        p = folder / name
+        if p.is_file():
+            files[Path(name).as_posix()] = p.stat().st_size
+    _write_json(folder / MANIFEST, {"writer": "skinrender", "files": dict(sorted(files.items()))})
+
+
+def forget_output(target: str | os.PathLike) -> None:
+    """Drop a file output from its folder's registry (it was removed)."""
+    target = Path(target)
+    reg_path = target.parent / REGISTRY
+    reg = _read_json(reg_path)
+    if isinstance(reg.get("files"), dict) and target.name in reg["files"]:
+        del reg["files"][target.name]
+        _write_json(reg_path, reg)
+
+
+def check_not_an_input(target: Path, inputs: Iterable[str | os.PathLike]) -> None:
+    """Refuse an output that is one of the inputs, or a folder that contains one."""
+    t = target.resolve()
+    for inp in inputs:
+        i = Path(inp).resolve()
+        if i == t or t in i.parents:
+            raise SkinrenderError(f"output '{target}' would overwrite the input '{inp}'; choose another output name")
+
+
+def _check_parent(target: Path) -> None:
+    parent = target.parent
+    if parent.exists() and not parent.is_dir():
+        raise SkinrenderError(f"'{parent}' is a file, not a folder; give an output path inside a folder")
+    if not parent.exists():
+        raise SkinrenderError(f"the folder '{parent}' for output '{target}' does not exist; create it first")
+    if not os.access(parent, os.W_OK | os.X_OK):   # access(2) also answers for read-only file systems (EROFS)
+        raise SkinrenderError(f"cannot write into '{parent}' (no permission, or a read-only file system); "
+                              "choose a writable folder")
+
+
+def check_replaceable(target: str | os.PathLike, overwrite: bool, what: str = "output") -> None:
+    """Refuse an existing ``target`` unless ``overwrite`` and :func:`owned_by_skinrender` (rule 2)."""
+    target = Path(target)
+    if not (target.exists() or target.is_symlink()):
+        return
+    if not overwrite:
+        raise SkinrenderError(f"{what} '{target}' already exists; choose another name or pass --overwrite "
+                              "to replace it")
+    if not owned_by_skinrender(target):
+        raise SkinrenderError(f"{what} '{target}' exists and was not written by skinrender (or was changed "
+                              "since); --overwrite replaces only skinrender's own outputs: choose another name")
+
+
+def prepare_output(target: str | os.PathLike, *, overwrite: bool = False, inputs: Iterable = (),
+                   what: str = "output", existing_ok: bool = False) -> Path:
+    """Check an output path before any work (module docstring, rules 1, 2 and 4); returns it as a Path.
+
+    An existing output is refused unless ``overwrite`` and :func:`owned_by_skinrender`; with ``existing_ok`` the
+    caller judges an existing one itself (a resumable sequence folder, :mod:`skinrender.render.sequence`).
+    """
+    target = Path(target)
+    if str(target) in ("", ".", "..") or target.name in ("", ".", ".."):
+        raise SkinrenderError(f"{what} '{target}' names a folder you are in; give a new folder name, e.g. -o clip_out")
+    with contextlib.suppress(OSError):
+        if target.resolve() in Path.cwd().resolve().parents or target.resolve() == Path.cwd().resolve():
+            raise SkinrenderError(f"{what} '{target}' is the working folder or one of its parents; give a new name")
+    _check_parent(target)
+    check_not_an_input(target, inputs)
+    clean_stale_partials(target)
+    if not existing_ok:
+        check_replaceable(target, overwrite, what)
+    return target
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_partials(target: str | os.PathLike) -> list[Path]:
+    """Remove temporary files and folders of ``target`` left by runs whose process is gone; returns them."""
+    target = Path(target)
+    if not target.parent.is_dir():
+        return []
+    stem = target.stem if target.suffix else target.name
+    removed = []
+    for p in target.parent.iterdir():
+        m = _PARTIAL.match(p.name)
+        if not m or m["stem"] not in (stem, target.name) or int(m["pid"]) == os.getpid() or _pid_alive(int(m["pid"])):
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+        removed.append(p)
+    return removed
+
+
+#: Locks this process holds (lock path -> nesting depth): a command that calls another keeps one lock.
+_HELD: dict[str, int] = {}
+
+
+def _lock_fd(lock: Path, target: Path) -> int:
+    """An open descriptor holding ``flock(LOCK_EX)`` on ``lock``; refuses at once when another process holds it.
+
+    The lock file is removed when released, so a descriptor that won the lock on a file already unlinked (its
+    inode is no longer the path's) tries again on the new file.
+    """
+    for _ in range(5):
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise SkinrenderError(f"cannot create a lock beside '{target}' ({exc.strerror}); choose a writable "
+                                  "folder") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            if exc.errno not in (errno.EAGAIN, errno.EACCES):
+                raise
+            raise SkinrenderError(f"output '{target}' is in use by another skinrender run (pid {holder}); wait for "
+                                  "it to finish or choose another output") from None
+        try:
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode(), 0)
+            return fd
+        os.close(fd)
+    raise SkinrenderError(f"output '{target}' is in use by other skinrender runs; wait for them to finish or "
+                          "choose another output")
+
+
+@contextlib.contextmanager
+def output_lock(target: str | os.PathLike) -> Iterator[Path]:
+    """Hold an exclusive lock on ``target`` for the duration (module docstring, rule 3).
+
+    The lock is ``.<name>.skinrender-lock`` beside ``target``, removed on release (also on Ctrl-C); taking it
+    again in the same process (a command calling another) nests.
+    """
+    target = Path(target)
+    lock = target.parent / f".{target.name}.skinrender-lock"
+    key = os.path.abspath(lock)
+    if key in _HELD:
+        _HELD[key] += 1
+        try:
+            yield lock
+        finally:
+            _HELD[key] -= 1
+        return
+    fd = _lock_fd(lock, target)
+    _HELD[key] = 1
+    try:
+        yield lock
+    finally:
+        with interrupts.deferred():
+            del _HELD[key]
+            with contextlib.suppress(OSError):
+                lock.unlink()
+            os.close(fd)
