@@ -280,15 +280,23 @@ def validate_bundle_data(data, folder: str | os.PathLike, report: Report | None 
     return report
 
 
+def _located_file(folder: Path, rel: str, json_path: str, what: str, report: Report) -> Path | None:
+    """The file ``rel`` names inside the bundle folder, or None after reporting why it is not usable there."""
+    path, why = _inside(folder, rel)
+    if why:
+        report.add(json_path, why)
+        return None
+    if not path.is_file():
+        report.add(json_path, f"{what} '{rel}' not found in '{folder}'")
+        return None
+    return path
+
+
 def _check_mesh(data: dict, folder: Path, report: Report) -> None:
     """Content checks of ``$.mesh`` (module docstring): inside the folder, a mesh suffix, loads with trimesh."""
     mesh_rel = data["mesh"]["path"]
-    mesh_p, why = _inside(folder, mesh_rel)
-    if why:
-        report.add("$.mesh.path", why)
-    elif not mesh_p.is_file():
-        report.add("$.mesh.path", f"mesh file '{mesh_rel}' not found in '{folder}'")
-    else:
+    mesh_p = _located_file(folder, mesh_rel, "$.mesh.path", "mesh file", report)
+    if mesh_p is not None:
         fmt = data["mesh"].get("format")
         suf = MESH_SUFFIXES.get(mesh_p.suffix.lower())
         if suf is None:
@@ -309,14 +317,10 @@ def _check_texture(data: dict, folder: Path, report: Report) -> tuple[int, int] 
     """Content checks of ``$.texture`` (module docstring); returns the texture's ``(H, W)`` when it is usable."""
     tex_shape = None
     tex_rel = data["texture"]["path"]
-    tex_p, why = _inside(folder, tex_rel)
-    if why:
-        report.add("$.texture.path", why)
-    elif not tex_p.is_file():
-        report.add("$.texture.path", f"texture file '{tex_rel}' not found in '{folder}'")
-    elif tex_p.suffix.lower() not in TEXTURE_SUFFIXES:
+    tex_p = _located_file(folder, tex_rel, "$.texture.path", "texture file", report)
+    if tex_p is not None and tex_p.suffix.lower() not in TEXTURE_SUFFIXES:
         report.add("$.texture.path", f"texture '{tex_rel}' must be PNG, JPEG or TIFF")
-    else:
+    elif tex_p is not None:
         try:
             img = read_texture(tex_p)
             lo, hi = TEXTURE_SIDE_RANGE
