@@ -40,6 +40,18 @@ def fast_lut():
     return build_lut(default_lut_path(fast=True), fast=True, progress=False)
 
 
+@pytest.fixture(scope="module")
+def mitsuba_module():
+    """Mitsuba in the default variant (no skin BSDF registered); skips where no backend works."""
+    from skinrender.errors import SkinrenderError
+    from skinrender.render.backend import mitsuba
+
+    try:
+        return mitsuba()
+    except SkinrenderError as exc:  # pragma: no cover - machine without a backend
+        pytest.skip(f"Mitsuba backend unavailable: {exc}")
+
+
 @pytest.fixture(scope="session")
 def astronaut_png(tmp_path_factory):
     """scikit-image's astronaut photo (public domain, NASA) as an 8-bit PNG."""

@@ -1,4 +1,4 @@
-"""Test inputs that several test modules build: small synthetic avatar bundles."""
+"""Test inputs that several test modules build: a unit quad mesh, small synthetic avatar bundles."""
 
 from __future__ import annotations
 
@@ -6,6 +6,12 @@ import json
 from pathlib import Path
 
 import numpy as np
+
+#: A unit square in the z = 0 plane facing +z, two triangles, OpenGL UVs (v = 0 at the bottom edge y = 0).
+QUAD_POSITIONS_M = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
+QUAD_FACES = np.array([[0, 1, 2], [0, 2, 3]])
+QUAD_NORMALS = np.tile([0.0, 0.0, 1.0], (4, 1))
+QUAD_UV = QUAD_POSITIONS_M[:, :2].copy()
 
 
 def write_map(path, arr):

@@ -4,24 +4,16 @@ import numpy as np
 import pytest
 
 from skinrender.errors import SkinrenderError
+from tests.helpers import QUAD_FACES, QUAD_NORMALS, QUAD_POSITIONS_M, QUAD_UV
 
 pytestmark = pytest.mark.render
 
-#: A unit square in the z = 0 plane facing +z, two triangles, OpenGL UVs (v = 0 at the bottom edge y = 0).
-POSITIONS_M = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
-FACES = np.array([[0, 1, 2], [0, 2, 3]])
-NORMALS = np.tile([0.0, 0.0, 1.0], (4, 1))
-UV = POSITIONS_M[:, :2].copy()
+POSITIONS_M, FACES, NORMALS, UV = QUAD_POSITIONS_M, QUAD_FACES, QUAD_NORMALS, QUAD_UV
 
 
 @pytest.fixture(scope="module")
-def mi():
-    from skinrender.render.backend import mitsuba
-
-    try:
-        return mitsuba()
-    except SkinrenderError as exc:  # pragma: no cover - machine without a backend
-        pytest.skip(f"Mitsuba backend unavailable: {exc}")
+def mi(mitsuba_module):
+    return mitsuba_module
 
 
 def test_mesh_holds_the_arrays_with_mitsubas_v(mi):
