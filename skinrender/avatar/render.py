@@ -312,7 +312,8 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
     bundle = load_bundle(bundle_path)          # refuses an unusable bundle before anything is written
     frames = check_frame_count(frames, "--frames")
     fps = positive_float("--fps", fps)
-    bpm = check_sampling(bpm, fps)  # the supported range and the Nyquist limit of the frame rate
+    if pulse is None:            # a ready pulse (e.g. two fixed values for the weight check) carries its own sampling
+        bpm = check_sampling(bpm, fps)  # the supported range and the Nyquist limit of the frame rate
     spp = positive_int("spp", spp)
     w, h = resolution if isinstance(resolution, tuple) else parse_resolution(resolution)
     if mode not in ("fast", "exact"):
