@@ -89,7 +89,8 @@ def main(argv=None) -> int:
     debug = os.environ.get(DEBUG_ENV, "") not in ("", "0")
     interrupts.install()          # first: a Ctrl-C while the parser imports the commands is one line too
     try:
-        args = build_parser().parse_args(argv)
+        parser = build_parser()
+        args = parser.parse_args(argv)
     except _UsageError as exc:
         print(f"{exc}", file=sys.stderr)
         return 2
@@ -98,7 +99,7 @@ def main(argv=None) -> int:
         return 130
     debug = debug or args.debug
     if not getattr(args, "command", None):
-        build_parser().print_help()
+        parser.print_help()
         return 1
     warnings.showwarning = _show_warning
     try:
