@@ -550,7 +550,7 @@ def _render_frames(run: _Run, out_dir: Path, sidecar: dict, done: set[int], prog
             fr["complete"] = True
             sidecar["complete"] = len(done) == n
             now = time.monotonic()
-            if run.mode == "exact" or now - last_write >= SIDECAR_INTERVAL_S or sidecar["complete"]:
+            if run.mode == "exact" or now - last_write >= SIDECAR_INTERVAL_S:   # the last one: in finally
                 write_json_atomic(out_dir / SIDECAR, sidecar)
                 _record(out_dir, done)
                 last_write = now
