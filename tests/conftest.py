@@ -101,3 +101,20 @@ def _restore_default_skin_lut():
     sb = sys.modules.get("skinrender.render.skin_bsdf")
     if sb is not None:
         sb.set_default_lut(before)
+
+
+#: Frames and rate of the moving astronaut video (10 s: what the rPPG observers need).
+MOVING_FRAMES, MOVING_FPS = 300, 30.0
+
+
+@pytest.fixture(scope="session")
+def moving_astronaut(tmp_path_factory, astronaut, face):
+    """The astronaut moved along a seeded smooth head trajectory (tests/helpers.random_head_motion): ``(video
+    path, (n, 4) true parameters relative to frame 0, the rotation centre)``, a lossless 8-bit FFV1 video."""
+    from tests.helpers import random_head_motion, warp_frames, write_lossless_video
+
+    params = random_head_motion(np.random.default_rng(20261216), MOVING_FRAMES, MOVING_FPS)
+    centre = face.center_xy
+    frames = warp_frames(astronaut * 255.0, params, centre)
+    path = write_lossless_video(tmp_path_factory.mktemp("moving") / "moving_astronaut.mkv", frames, MOVING_FPS)
+    return path, params, centre

@@ -69,3 +69,58 @@ def load_script(name: str):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def random_head_motion(rng, n_frames: int, fps: float) -> np.ndarray:
+    """A smooth in-plane head trajectory drawn from ``rng``: ``(n, 4)`` ``(log s, theta, tx, ty)`` per frame, the
+    parameters of :func:`skinrender.post.tracking.similarity_matrix`, identity at frame 0.
+
+    Each parameter is a sinusoid with a drawn amplitude (scale 3-8 %, rotation 4-10 degrees, translation 8-20 px
+    across and 5-15 px down), frequency (0.05-0.3 Hz) and phase, minus its frame-0 value.  Postural sway of a
+    seated person lies below 0.5 Hz, under the heart-rate band (0.7-3 Hz) that rPPG methods search, so the motion
+    does not itself look like a pulse.
+    """
+    t = np.arange(n_frames) / float(fps)
+    amp = [np.log1p(rng.uniform(0.03, 0.08)), np.radians(rng.uniform(4, 10)), rng.uniform(8, 20), rng.uniform(5, 15)]
+    out = np.empty((n_frames, 4))
+    for k, a in enumerate(amp):
+        f, ph = rng.uniform(0.05, 0.3), rng.uniform(0, 2 * np.pi)
+        out[:, k] = a * (np.sin(2 * np.pi * f * t + ph) - np.sin(ph))
+    return out
+
+
+def warp_frames(image_code: np.ndarray, params: np.ndarray, centre) -> list[np.ndarray]:
+    """``image_code`` (H, W, 3 code values) moved by each row of ``params`` about ``centre`` (reflected borders),
+    rounded to 8 bits."""
+    import cv2
+
+    from skinrender.post.tracking import similarity_matrix
+
+    h, w = image_code.shape[:2]
+    img = np.asarray(image_code, np.float32)
+    return [np.clip(np.rint(cv2.warpAffine(img, similarity_matrix(p, centre), (w, h), flags=cv2.INTER_LINEAR,
+                                           borderMode=cv2.BORDER_REFLECT101)), 0, 255).astype(np.uint8)
+            for p in params]
+
+
+def write_lossless_video(path: Path, frames, fps: float) -> Path:
+    """8-bit RGB frames as a lossless FFV1 Matroska video."""
+    import av
+
+    frames = list(frames)
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("ffv1", rate=int(round(fps)))
+        stream.width, stream.height = frames[0].shape[1], frames[0].shape[0]
+        stream.pix_fmt = "bgr0"
+        for f in frames:
+            for pkt in stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="rgb24")):
+                container.mux(pkt)
+        for pkt in stream.encode():
+            container.mux(pkt)
+    return path
+
+
+def seeded_rates(seed: int, n: int = 4, low: float = 50.0, high: float = 150.0) -> list[float]:
+    """``n`` heart rates (BPM, one decimal) drawn uniformly over ``[low, high]`` by ``np.random.default_rng(seed)``:
+    the rates an outside-observer test asserts, never values chosen to pass."""
+    return [round(float(r), 1) for r in np.random.default_rng(seed).uniform(low, high, n)]

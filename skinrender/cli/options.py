@@ -102,6 +102,9 @@ def add_animation_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--space", default="srgb", choices=["srgb", "linear"],
                    help="add the change to sRGB-encoded values (default, as the paper) or in linear light")
     g.add_argument("--seed", type=int, default=0, help="seed for variability and dither (default 0)")
+    g.add_argument("--track", default="face", choices=["face", "off"],
+                   help="videos: the mask follows the face from frame to frame (default), or stays at the pixels "
+                        "of the first frame (off, as the paper)")
     o = p.add_argument_group("output")
     o.add_argument("--frame-format", default="png16", choices=["png16", "png8", "exr"],
                    help="for a folder OUTPUT: 16-bit PNG (default), 8-bit PNG (dithered) or linear float EXR")

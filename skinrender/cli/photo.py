@@ -23,7 +23,7 @@ def _options(args):
         color=args.color, seed=args.seed, space=args.space, hrv_sd_ms=args.hrv_sd_ms,
         respiration_rate_bpm=args.respiration_bpm, rsa_depth=args.rsa_depth, frame_format=args.frame_format,
         lossy=args.lossy, overwrite=args.overwrite, skin_type=args.skin_type, illuminant=args.illuminant,
-        sensor=args.sensor, accept_short=args.accept_short,
+        sensor=args.sensor, accept_short=args.accept_short, track=args.track,
     )
 
 
@@ -33,6 +33,10 @@ def cmd_animate(args) -> int:
     side = animate(args.input, args.output, _options(args), progress=not args.quiet)
     print(f"wrote {args.output}: {side['n_frames']} frames at {side['fps']:g} fps, condition {side['condition']}, "
           f"{side['heart_rate_bpm'] or 0:g} BPM, {_amplitude_words(side)} ({_green_words(side)})")
+    track = side.get("track") or {}
+    if track.get("mode") == "face":
+        print(f"the mask followed the face from reference frame {track['reference_frame']}; "
+              f"{len(track['no_face_frames'])} frames without a face got no pulse")
     return 0
 
 

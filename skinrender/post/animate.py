@@ -5,7 +5,9 @@ synthesise ``p(t)`` (:mod:`skinrender.physio.pulse`), build the mask
 (:mod:`skinrender.post.masks`), pick the colour weights
 (:mod:`skinrender.post.color`), compose each frame with eqs. (1)-(3)
 (:mod:`skinrender.post.compose`) and stream the frames into a writer that keeps
-the sub-code-value signal (:mod:`skinrender.io.media`).  Every output gets a
+the sub-code-value signal (:mod:`skinrender.io.media`).  In a video the face is
+tracked first (:mod:`skinrender.post.tracking`): the mask is built on the
+reference frame and follows the face (``--track off``: stays at its pixels).  Every output gets a
 ground-truth sidecar and its mask; nothing appears under the final names until
 all of it is complete.
 """
@@ -16,6 +18,7 @@ import datetime as _dt
 import json
 import os
 import platform
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -27,7 +30,8 @@ from skinrender.io.atomic import json_default, temporary_name
 from skinrender.io.media import FrameWriter, Source, open_source
 from skinrender.io.outputs import check_replaceable, output_lock, prepare_output, record_output
 from skinrender.post import color as color_mod
-from skinrender.post.compose import PAPER_GAMMA, Composer, intensity_pulse, photo_amplitude, reference_green
+from skinrender.post.compose import (PAPER_GAMMA, Composer, MovingComposer, intensity_pulse, photo_amplitude,
+                                     reference_green)
 from skinrender.post.conditions import components
 
 __all__ = ["AnimateOptions", "animate", "companion_paths", "build_components", "ANIMATE_NO_FACE_HINT"]
@@ -48,7 +52,16 @@ CONVENTIONS = {
     "(of the space the change is added in: encoded for 'srgb', linear light for 'linear' and --color physical)",
     "amplitude": "default (neither --gamma nor --green-pp-percent): calibrated to the spectral skin model for the "
     "face's estimated skin type (skinrender.post.calibration); 'calibrated' says whether it was",
+    "track": "videos with a face mask (learned, skin): the mask and the change are computed on the reference "
+    "frame (track.reference_frame, the first with a face) and follow the face (skinrender.post.tracking); in "
+    "linear light the change is proportional to each frame's own pixel value; frames.pulse_weight is the "
+    "visibility v_n, and frame n carries Pulse_t * v_n (0: no face, no pulse)",
 }
+
+#: Track options of ``--track``: the mask follows the face in a video, or stays at the first frame's pixels.
+TRACK_MODES = ("face", "off")
+#: Masks that come from a detected face, and so can follow it.
+FACE_MASKS = ("learned", "skin")
 
 
 @dataclass
@@ -76,6 +89,7 @@ class AnimateOptions:
     illuminant: str = "D65"
     sensor: str = "srgb"
     accept_short: bool = False  # videos: accept fewer decodable frames than the container claims
+    track: str = "face"  # videos: "face" (the mask follows the face, skinrender.post.tracking) | "off"
     extra: dict = field(default_factory=dict)
 
 
@@ -145,6 +159,60 @@ def build_components(src: Source, opts: AnimateOptions, comp: dict, t_s: np.ndar
     return pulse, mask, mask_info, weights, color_info
 
 
+def _track(src: Source, opts: AnimateOptions, comp: dict | None, progress: bool):
+    """``(track, sidecar record, source)``: a video with a face mask is tracked (:mod:`skinrender.post.tracking`)
+    and its source's ``first_frame`` becomes the reference frame the mask is computed on; otherwise no track."""
+    if opts.track not in TRACK_MODES:
+        raise SkinrenderError(f"unknown --track '{opts.track}'; choose one of {', '.join(TRACK_MODES)}")
+    reason = _untracked_reason(src, opts, comp)
+    if reason is not None:
+        return None, {"mode": "off", "reason": reason}, src
+    from dataclasses import replace
+
+    from skinrender.post.tracking import track_video
+
+    track, reference = track_video(src.frames(), float(src.fps), progress=progress)
+    if len(track.detected) != src.n_frames:
+        raise _short_video(len(track.detected), src.n_frames)
+    if track.reference_frame is None:
+        raise NoFaceError(f"no face found in any of the {len(track.detected)} frames of '{src.path.name}'",
+                          ANIMATE_NO_FACE_HINT + ", or --track off")
+    if track.no_face_frames:
+        warnings.warn(f"no face in {len(track.no_face_frames)} of {len(track.detected)} frames of "
+                      f"'{src.path.name}' ({_frame_ranges(track.no_face_frames)}): they get no pulse "
+                      "(sidecar: track.no_face_frames, frames.pulse_weight)", stacklevel=3)
+    return track, track.to_dict(), replace(src, first_frame=reference)
+
+
+def _short_video(n: int, n_total: int) -> SkinrenderError:
+    """The error of a video that decodes to fewer frames than its packets promise."""
+    return SkinrenderError(f"the video has {n} decodable frames of the {n_total} its packets promise; it is "
+                           "truncated or corrupted: re-encode it")
+
+
+def _untracked_reason(src: Source, opts: AnimateOptions, comp: dict | None) -> str | None:
+    """Why this run has no face track (None: it has one)."""
+    if src.kind != "video":
+        return "a still image"
+    if comp is None:
+        return "original condition: frames unchanged"
+    if opts.track == "off":
+        return "--track off: the mask stays at the first frame's pixels"
+    if comp["mask"] not in FACE_MASKS:
+        return f"the mask '{comp['mask']}' does not come from the face: it stays at its pixels"
+    return None
+
+
+def _frame_ranges(frames: list[int]) -> str:
+    """``[0, 1, 2, 7]`` -> ``"frames 0-2, 7"``."""
+    runs, start = [], frames[0]
+    for a, b in zip(frames, frames[1:] + [None]):
+        if b != a + 1:
+            runs.append(f"{start}-{a}" if a > start else f"{a}")
+            start = b
+    return "frames " + ", ".join(runs)
+
+
 def _versions() -> dict:
     from importlib import metadata
 
@@ -176,9 +244,10 @@ class _Appearance:
     amplitude: dict
 
 
-def _appearance(src: Source, opts: AnimateOptions, comp: dict | None, t_s: np.ndarray, precomputed) -> _Appearance:
-    """Pulse, mask, colour and amplitude of the condition (:func:`build_components`, or ``precomputed``) and the
-    composer that applies them; the original condition changes nothing."""
+def _appearance(src: Source, opts: AnimateOptions, comp: dict | None, t_s: np.ndarray, track) -> _Appearance:
+    """Pulse, mask, colour and amplitude of the condition (:func:`build_components`) and the composer that applies
+    them (a :class:`~skinrender.post.compose.MovingComposer` along ``track`` when there is one); the original
+    condition changes nothing."""
     if comp is None:  # original: unchanged frames, still with a sidecar
         if opts.heart_rate_bpm is not None:
             _check_sampling(src, opts, opts.heart_rate_bpm)  # the same refusal as the other conditions
@@ -186,8 +255,7 @@ def _appearance(src: Source, opts: AnimateOptions, comp: dict | None, t_s: np.nd
                            np.zeros(3), {"spec": "none"}, 0.0, 0.0, None,
                            {"calibrated": False, "rule": "original: frames unchanged", "gamma": 0.0,
                             "green_pp_percent": 0.0})
-    pulse, mask, mask_info, weights, color_info = (precomputed if precomputed is not None
-                                                   else build_components(src, opts, comp, t_s))
+    pulse, mask, mask_info, weights, color_info = build_components(src, opts, comp, t_s)
     pulse_values = np.asarray(pulse.value, dtype=np.float64)
     amp, record = _amplitude(src, opts, comp, mask, weights, color_info, pulse_values)
     if amp.scale is not None:  # physical mode: relative change in linear light
@@ -197,6 +265,9 @@ def _appearance(src: Source, opts: AnimateOptions, comp: dict | None, t_s: np.nd
         composer = RelativeComposer(mask, weights, amp.scale)
     else:
         composer = Composer(mask, weights, amp.gamma, opts.space)
+    if track is not None:
+        composer = MovingComposer(composer.relative_gain(src.first_frame),
+                                  [track.matrix(n) for n in range(len(t_s))], track.visibility[: len(t_s)])
     return _Appearance(pulse_values, pulse.to_dict(), mask, mask_info, weights, color_info, amp.gamma,
                        amp.green_pp_percent, composer, record)
 
@@ -242,6 +313,15 @@ def _calibration_mask(src: Source, opts: AnimateOptions, comp: dict, mask: np.nd
         raise exc.with_hint(ANIMATE_NO_FACE_HINT) from exc
 
 
+def _compose_frame(composer, n: int, frame: np.ndarray, pulse_t: float) -> np.ndarray:
+    """Frame ``n`` with ``Pulse_t = pulse_t``: unchanged without a composer, along the track with a moving one."""
+    if composer is None:
+        return frame
+    if isinstance(composer, MovingComposer):
+        return composer.apply_at(n, frame, pulse_t)
+    return composer.apply(frame, pulse_t)
+
+
 def _write_frames(writer: FrameWriter, frames, composer, intensity: np.ndarray, desc: str,
                   progress: bool) -> tuple[float, float]:
     """Compose frame ``n`` with ``Pulse_t = intensity[n]`` and write it, for every frame time.
@@ -260,7 +340,7 @@ def _write_frames(writer: FrameWriter, frames, composer, intensity: np.ndarray, 
         if n >= n_total:
             break
         t0 = time.perf_counter()
-        out = frame if composer is None else composer.apply(frame, intensity[n])
+        out = _compose_frame(composer, n, frame, intensity[n])
         t1 = time.perf_counter()
         writer.write(out)
         t_encode += time.perf_counter() - t1
@@ -269,8 +349,7 @@ def _write_frames(writer: FrameWriter, frames, composer, intensity: np.ndarray, 
         bar.update()
     bar.close()
     if n != n_total:
-        raise SkinrenderError(f"the video has {n} decodable frames of the {n_total} its packets promise; it is "
-                              "truncated or corrupted: re-encode it")
+        raise _short_video(n, n_total)
     return t_compose, t_encode
 
 
@@ -310,13 +389,11 @@ def _sidecar(src: Source, opts: AnimateOptions, comp: dict | None, fps: float, t
 
 
 def animate(input_path, output_path, opts: AnimateOptions | None = None, *, progress: bool = True,
-            precomputed=None, register: bool = True) -> dict:
+            register: bool = True) -> dict:
     """Animate ``input_path`` into ``output_path``; return the sidecar dict.
 
     ``output_path``: a video file (``.mkv`` lossless 16-bit FFV1, ``.mp4``) or a
     folder name for a frame sequence (``opts.frame_format``: png16, png8, exr).
-    ``precomputed``: the ``(pulse, mask, mask_info, weights, color_info)`` of
-    :func:`build_components`, to reuse across outputs.
 
     The output policy (:mod:`skinrender.io.outputs`): the output, and beside a
     video its sidecar and mask, are checked before any work (an existing one is
@@ -335,11 +412,10 @@ def animate(input_path, output_path, opts: AnimateOptions | None = None, *, prog
     with output_lock(output):
         for p in targets:                      # again, now that no other run can write them
             check_replaceable(p, opts.overwrite)
-        return _animate_locked(input_path, output, opts, progress, precomputed, register)
+        return _animate_locked(input_path, output, opts, progress, register)
 
 
-def _animate_locked(input_path, output: Path, opts: AnimateOptions, progress: bool, precomputed,
-                    register: bool) -> dict:
+def _animate_locked(input_path, output: Path, opts: AnimateOptions, progress: bool, register: bool) -> dict:
     """:func:`animate` once its outputs are checked and locked."""
     import time
 
@@ -353,7 +429,10 @@ def _animate_locked(input_path, output: Path, opts: AnimateOptions, progress: bo
     t_s = _frame_times(src, opts)
     fps = opts.fps if src.kind == "image" else float(src.fps)
     comp = components(opts.condition, waveform=opts.waveform, mask=opts.mask, color=opts.color)
-    look = _appearance(src, opts, comp, t_s, precomputed)
+    t_track = time.perf_counter()
+    track, track_record, src = _track(src, opts, comp, progress)
+    t_track = time.perf_counter() - t_track
+    look = _appearance(src, opts, comp, t_s, track)
     intensity = intensity_pulse(look.pulse_values)
     writer = FrameWriter(output, fps=fps, width=src.width, height=src.height, frame_format=opts.frame_format,
                          lossy=opts.lossy, seed=opts.seed, overwrite=opts.overwrite)
@@ -366,7 +445,10 @@ def _animate_locked(input_path, output: Path, opts: AnimateOptions, progress: bo
             t_compose, t_encode = _write_frames(writer, frames, look.composer, intensity,
                                                 f"animate {opts.condition}", progress)
             sidecar = _sidecar(src, opts, comp, fps, t_s, look, intensity, writer.description, mask_path.name,
-                               {"setup": t_setup, "compose": t_compose, "encode_write": t_encode})
+                               {"setup": t_setup, "track": t_track, "compose": t_compose, "encode_write": t_encode})
+            sidecar["track"] = track_record
+            if track is not None:
+                sidecar["frames"]["pulse_weight"] = [round(float(v), 6) for v in track.visibility[: len(t_s)]]
             if output.suffix:
                 tmp_side, tmp_mask = temporary_name(sidecar_path), temporary_name(mask_path)
             else:

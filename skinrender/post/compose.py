@@ -63,6 +63,7 @@ __all__ = [
     "photo_amplitude",
     "gamma_for_green_percent",
     "green_percent_for_gamma",
+    "MovingComposer",
 ]
 
 #: [McDuff2021] Sec. "Color Space": gamma = 0.15 "created variations ... similar to
@@ -164,6 +165,75 @@ class Composer:
             np.multiply(self.gain[r0:r1], s, out=t)
             np.add(frame[r0:r1], t, out=out[r0:r1])
         return out
+
+
+    def relative_gain(self, reference_frame: np.ndarray) -> np.ndarray:
+        """The change per unit ``Pulse_t`` on ``reference_frame`` as a fraction of each pixel's linear value
+        (H, W, 3 float32): what :class:`MovingComposer` carries to the other frames of a video.
+
+        ``(dec(C + gain) - dec(C)) / dec(C)`` for ``space="srgb"``, ``gain / dec(C)`` for ``"linear"``
+        (``dec`` the IEC 61966-2-1 decoding on the 0-255 scale), with ``dec(C)`` floored at
+        :data:`LINEAR_FLOOR`: on the reference frame itself the moving form then gives exactly this form's
+        frame at ``Pulse_t = 1``.
+        """
+        ref = np.asarray(reference_frame, np.float32)
+        if ref.shape != self.gain.shape:
+            raise SkinrenderError(f"frame shape {ref.shape} does not match the mask shape {self.gain.shape}")
+        lin = decode_srgb(np.clip(ref, 0, _CODE_MAX) / _CODE_MAX)
+        if self.space == "linear":
+            change = self.gain / _CODE_MAX
+        else:
+            change = decode_srgb(np.clip(ref + self.gain, 0, _CODE_MAX) / _CODE_MAX) - lin
+        return (change / np.maximum(lin, LINEAR_FLOOR)).astype(np.float32)
+
+
+#: Smallest linear value (0-1) a relative change is taken of: 1/4 of the darkest non-zero 8-bit code value's
+#: linear light (1/255/12.92, IEC 61966-2-1), so black pixels get a bounded, tiny change.
+LINEAR_FLOOR = np.float32(1.0 / 255.0 / 12.92 / 4.0)
+
+
+class MovingComposer:
+    """The pulse of a video whose face moves: the reference frame's relative change follows the face.
+
+    ``relative_gain`` (H, W, 3) is the change per unit ``Pulse_t`` on the reference frame as a fraction of the
+    pixel's linear value (:meth:`Composer.relative_gain`, or the physical mode's
+    :class:`~skinrender.post.physical.RelativeComposer` gain); ``matrices`` (T, 2, 3) carry reference pixels to
+    frame ``n``'s (:mod:`skinrender.post.tracking`); ``visibility`` (T,) in [0, 1] weights the pulse per frame.
+    Frame ``n`` becomes ``enc(C_lin (1 + Pulse_t v_n warp_n(relative_gain)))``: in linear light the change is
+    proportional to the frame's own local intensity, as the light a skin pixel returns is (the relative change
+    of its reflectance does not depend on how brightly it is lit).  A frame with ``v_n = 0`` is returned
+    unchanged.
+    """
+
+    def __init__(self, relative_gain: np.ndarray, matrices, visibility):
+        self.relative_gain = np.ascontiguousarray(relative_gain, np.float32)
+        self.matrices = np.asarray(matrices, np.float64)
+        self.visibility = np.asarray(visibility, np.float64)
+        if self.relative_gain.ndim != 3 or self.relative_gain.shape[2] != 3:
+            raise SkinrenderError(f"the relative gain must be (H, W, 3), got {self.relative_gain.shape}")
+        if self.matrices.shape[1:] != (2, 3) or len(self.matrices) != len(self.visibility):
+            raise SkinrenderError("one 2 x 3 transform and one visibility per frame are needed")
+
+    def gain_at(self, n: int) -> np.ndarray:
+        """Frame ``n``'s relative gain (H, W, 3): the reference gain warped onto the frame, times ``v_n``."""
+        import cv2
+
+        h, w = self.relative_gain.shape[:2]
+        warped = cv2.warpAffine(self.relative_gain, self.matrices[n], (w, h), flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return warped * np.float32(self.visibility[n])
+
+    def apply_at(self, n: int, frame: np.ndarray, pulse_t: float) -> np.ndarray:
+        """Frame ``n`` (code values 0-255) with ``Pulse_t = pulse_t``."""
+        frame = np.asarray(frame, np.float32)
+        if frame.shape != self.relative_gain.shape:
+            raise SkinrenderError(f"frame shape {frame.shape} does not match the mask shape "
+                                  f"{self.relative_gain.shape}")
+        if self.visibility[n] <= 0.0 or pulse_t == 0.0:
+            return frame
+        lin = decode_srgb(np.clip(frame, 0, _CODE_MAX) / _CODE_MAX)
+        res = lin * (np.float32(1.0) + np.float32(pulse_t) * self.gain_at(n))
+        return encode_srgb(res) * _CODE_MAX
 
 
 def compose(frame: np.ndarray, mask: np.ndarray, weights, gamma: float, pulse_t: float, space: str = "srgb") -> np.ndarray:

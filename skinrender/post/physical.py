@@ -102,6 +102,14 @@ class RelativeComposer:
         self.gain = (np.float32(scale) * -r)[None, None, :] * mask[:, :, None]
         self._lin_cache: tuple[int, np.ndarray] | None = None
 
+    def relative_gain(self, reference_frame: np.ndarray) -> np.ndarray:
+        """The change per unit ``Pulse_t`` as a fraction of the linear value: the gain itself, on any frame
+        (the interface of :meth:`skinrender.post.compose.Composer.relative_gain`)."""
+        if np.shape(reference_frame) != self.gain.shape:
+            raise SkinrenderError(f"frame shape {np.shape(reference_frame)} does not match the mask shape "
+                                  f"{self.gain.shape}")
+        return self.gain
+
     def apply(self, frame: np.ndarray, pulse_t: float) -> np.ndarray:
         """``C_lin (1 + pulse_t gain)``, re-encoded; ``pulse_t`` is the paper's intensity pulse ``Pulse_t = -p(t)``
         (frame in sRGB code values 0-255)."""
