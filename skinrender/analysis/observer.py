@@ -27,7 +27,8 @@ import numpy as np
 
 from skinrender.errors import SkinrenderError
 
-__all__ = ["DEFAULT_OBSERVER", "FOLDER_DEFAULT_FPS", "observe_frames", "observe_video", "OBSERVER_MODELS"]
+__all__ = ["DEFAULT_OBSERVER", "FOLDER_DEFAULT_FPS", "check_frames", "face_crops", "observe_frames", "observe_video",
+           "OBSERVER_MODELS", "read_clip"]
 
 DEFAULT_OBSERVER = "EfficientPhys.rlap"
 OBSERVER_MODELS = ("FacePhys.rlap", "PhysNet.rlap", "PhysNet.pure", "EfficientPhys.rlap", "TSCAN.rlap", "PhysFormer.rlap")
@@ -51,32 +52,76 @@ def _model(name: str):
     return m
 
 
-#: Frames between face detections (open-rppg's ``Model.face_detect_per_n``); the last box is held in between.
+#: Frames between face detections (open-rppg's ``Model.face_detect_per_n``); the box is filtered in between.
 DETECT_EVERY_N = 5
+#: open-rppg's box filter (``rppg.main.Model.__update_Kalman``): one ``KalmanFilter1D(process_noise 0.01,
+#: measurement_noise 0.5, initial_estimate_error 1)`` per box coordinate, updated every frame (with the last
+#: detected box on frames without a detection), at a reference interval of 1/30 s.
+BOX_KALMAN = (0.01, 0.5, 1.0)
+#: The crop moves only when the filtered box's centre has moved by more than this fraction of the box's size
+#: (open-rppg's dead band; its expression divides the centre shift by the mean of the box's corner coordinates,
+#: which makes the band depend on where the face is in the image: read here as the box size it evidently means).
+BOX_DEAD_BAND = 0.02
 
 
-def face_crops(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+class _CropBox:
+    """open-rppg's crop placement: the detected box, Kalman-filtered, moved only beyond a dead band."""
+
+    def __init__(self, fps: float):
+        self.dt = 1.0 / float(fps)  # KalmanFilter1D scales its process noise by (dt / (1/30 s))^2
+        self.filters = self.raw = self.box = None
+
+    def update(self, detected: np.ndarray | None) -> np.ndarray | None:
+        """The crop box ``(x0, y0, x1, y1)`` of this frame, given its detection (None: not detected or skipped)."""
+        from rppg.main import KalmanFilter1D
+
+        if detected is not None:
+            self.raw = np.asarray(detected, np.float64)
+        if self.raw is None:
+            return self.box
+        if self.filters is None:
+            self.filters = [KalmanFilter1D(*BOX_KALMAN[:2], v, BOX_KALMAN[2]) for v in self.raw]
+            filtered = self.raw
+        else:
+            filtered = np.array([round(k.update(v, self.dt)) for k, v in zip(self.filters, self.raw)])
+        if detected is not None and (self.box is None or self._moved(filtered)):
+            self.box = filtered.astype(int)
+        return self.box
+
+    def _moved(self, filtered: np.ndarray) -> bool:
+        shift = np.abs((filtered[:2] + filtered[2:]) / 2 - (self.box[:2] + self.box[2:]) / 2)
+        size = np.maximum(self.box[2:] - self.box[:2], 1)
+        return bool(np.max(shift / size) > BOX_DEAD_BAND)
+
+
+def face_crops(frames: np.ndarray, size: tuple[int, int], fps: float = 30.0) -> np.ndarray:
     """The face crops open-rppg would feed its network, found with skinrender's BlazeFace decoder.
 
     open-rppg 0.1.1's own detector sorts its non-maximum suppression along the wrong axis and decodes the 8x8
     anchors in the wrong order, so a face that fills the frame (a rendered avatar) is cropped in the wrong place
     (``skinrender/post/face.py``).  Here the same model and the same crop geometry
     (:func:`skinrender.post.masks.tscan_crop_box`) are used with a correct decoder, every
-    :data:`DETECT_EVERY_N` frames; crops are resized with ``cv2.INTER_AREA`` to the network input, as open-rppg does.
+    :data:`DETECT_EVERY_N` frames (every frame until a face is found), and the box is placed as open-rppg places
+    it (:data:`BOX_KALMAN`, :data:`BOX_DEAD_BAND`); crops are resized with ``cv2.INTER_AREA`` to the network
+    input, as open-rppg does.  Frames before the first face are black.
     """
     import cv2
 
     from skinrender.errors import NoFaceError
+    from skinrender.offline import keep_offline
     from skinrender.post.face import detect_faces
     from skinrender.post.masks import tscan_crop_box
 
-    out = np.empty((len(frames),) + tuple(size) + (3,), np.uint8)
+    keep_offline()
+    out = np.zeros((len(frames),) + tuple(size) + (3,), np.uint8)
+    placer = _CropBox(fps)
     box = None
     for i, f in enumerate(frames):
+        detected = None
         if i % DETECT_EVERY_N == 0 or box is None:
             faces = detect_faces(f.astype(np.float32) / np.float32(255.0))
-            if faces:
-                box = tscan_crop_box(faces[0], f.shape)
+            detected = tscan_crop_box(faces[0], f.shape) if faces else None
+        box = placer.update(detected)
         if box is None:
             continue
         x0, y0, x1, y1 = box
@@ -86,16 +131,26 @@ def face_crops(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def observe_frames(frames: np.ndarray, fps: float, model: str = DEFAULT_OBSERVER) -> dict:
-    """Heart rate (BPM) and SQI that the network finds in ``frames`` (T, H, W, 3) uint8."""
+def check_frames(frames: np.ndarray, fps: float) -> tuple[np.ndarray, float]:
+    """``frames`` as a contiguous uint8 (T, H, W, 3) array of at least 4 s and ``fps`` as a finite number > 0: the
+    input checks every observer (a network or POS) makes before any work."""
+    from skinrender.checks import positive_float
+
+    fps = positive_float("the frame rate", fps)
     frames = np.ascontiguousarray(frames)
     if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
         raise SkinrenderError("the observer needs uint8 frames shaped (T, H, W, 3)")
     if len(frames) < 4 * fps:
         raise SkinrenderError(f"the observer needs at least 4 s of frames, got {len(frames) / fps:.1f} s")
+    return frames, fps
+
+
+def observe_frames(frames: np.ndarray, fps: float, model: str = DEFAULT_OBSERVER) -> dict:
+    """Heart rate (BPM) and SQI that the network finds in ``frames`` (T, H, W, 3) uint8."""
+    frames, fps = check_frames(frames, fps)
     m = _model(model)
     m.state = m._skinrender_initial_state  # each clip observed from the network's initial state
-    crops = face_crops(frames, tuple(m.input[1:3]))
+    crops = face_crops(frames, tuple(m.input[1:3]), fps)
     # open-rppg's process_faces_tensor, but asking for no HRV: its Model.hr() computes HRV with HeartPy
     # whenever SQI > 0.5 inside the same try-block as the heart rate, so a HeartPy failure on a clean
     # 10 s clip (seen with FacePhys.rlap) threw away a valid heart rate and reported SQI 0.
@@ -156,8 +211,10 @@ def _folder_frames(folder: Path, rng) -> list[np.ndarray]:
     return arrs
 
 
-def observe_video(path, model: str = DEFAULT_OBSERVER, seed: int = 0) -> dict:
-    """Read a clip (video file or png16 frame folder), dither to 8 bits, observe."""
+def read_clip(path, seed: int = 0) -> tuple[np.ndarray, float]:
+    """A clip (video file or png16 frame folder) as uint8 frames (T, H, W, 3) TPDF-dithered to 8 bits with
+    ``np.random.default_rng(seed)`` (module docstring), and its frame rate: decoded once, for any number of
+    observers."""
     from skinrender.io.media import open_source, quantize
 
     p = Path(path)
@@ -171,4 +228,10 @@ def observe_video(path, model: str = DEFAULT_OBSERVER, seed: int = 0) -> dict:
             raise SkinrenderError(f"'{p}' is not a video")
         fps = src.fps
         arrs = [quantize(f, 8, rng) for f in src.frames()]
-    return {**observe_frames(np.stack(arrs), fps, model), "dithered_to_8bit": True}
+    return np.stack(arrs), fps
+
+
+def observe_video(path, model: str = DEFAULT_OBSERVER, seed: int = 0) -> dict:
+    """Read a clip (video file or png16 frame folder), dither to 8 bits, observe."""
+    frames, fps = read_clip(path, seed)
+    return {**observe_frames(frames, fps, model), "dithered_to_8bit": True}

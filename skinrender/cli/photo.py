@@ -123,16 +123,51 @@ def cmd_perfusion(args) -> int:
     return 0
 
 
-def cmd_observe(args) -> int:
-    from skinrender.analysis.observer import observe_video
+def _observer_line(r: dict) -> str:
+    if r["heart_rate_bpm"] is None:
+        return f"{r['model']}: no heart rate found, signal-quality index {r['sqi']:.2f}"
+    return f"{r['model']}: heart rate {r['heart_rate_bpm']:.1f} BPM, signal-quality index {r['sqi']:.2f}"
 
-    r = observe_video(args.video, model=args.model, seed=args.seed)
+
+def _verdict_line(v: dict) -> str:
+    """The panel's verdict in words (:func:`skinrender.analysis.panel.panel_verdict`)."""
+    n, tol = v["n_observers"], v["tolerance_bpm"]
+    if "true_bpm" in v:
+        ref = f"the true {v['true_bpm']:g} BPM"
+    elif v["majority_rate_bpm"] is None:
+        ref = "any rate (none found)"
+    else:
+        ref = f"the median {v['majority_rate_bpm']:.1f} BPM"
+    return (f"verdict: {v['agree']} of {n} observers within {tol:g} BPM of {ref} "
+            f"({'a majority' if v['majority'] else 'no majority'}); {v['quiet']} quiet (SQI < {v['low_sqi']:g})")
+
+
+def _observe_panel(args) -> int:
+    from skinrender.analysis import panel
+    from skinrender.checks import positive_float
+
+    true_bpm = None if args.true_bpm is None else positive_float("--true-bpm", args.true_bpm)
+    r = panel.observe_panel_video(args.video, seed=args.seed, true_bpm=true_bpm)
     if args.json:
         print(json.dumps(r, indent=2))
-    elif r["heart_rate_bpm"] is None:
-        print(f"{r['model']}: no heart rate found, signal-quality index {r['sqi']:.2f}")
-    else:
-        print(f"{r['model']}: heart rate {r['heart_rate_bpm']:.1f} BPM, signal-quality index {r['sqi']:.2f}")
+        return 0
+    for o in r["observers"]:
+        print(_observer_line(o))
+    print(_verdict_line(r["verdict"]))
+    return 0
+
+
+def cmd_observe(args) -> int:
+    if args.panel and args.model is not None:
+        raise SkinrenderError("--panel runs its five observers: drop --model")
+    if args.true_bpm is not None and not args.panel:
+        raise SkinrenderError("--true-bpm is for the --panel verdict: add --panel")
+    if args.panel:
+        return _observe_panel(args)
+    from skinrender.analysis.observer import DEFAULT_OBSERVER, observe_video
+
+    r = observe_video(args.video, model=DEFAULT_OBSERVER if args.model is None else args.model, seed=args.seed)
+    print(json.dumps(r, indent=2) if args.json else _observer_line(r))
     return 0
 
 
@@ -170,10 +205,17 @@ def add_photo_parsers(sub) -> None:
 
     p = sub.add_parser("observe", help="run an rPPG network trained on real people on a clip",
                        description="Estimate heart rate and signal quality of a clip with one of open-rppg's "
-                       "pretrained networks (the outside observer).")
+                       "pretrained networks (the outside observer), or with --panel with four of them and the "
+                       "classical POS method.")
     p.add_argument("video", metavar="VIDEO|DIR")
-    p.add_argument("--model", default="EfficientPhys.rlap",
+    p.add_argument("--model", default=None,
                    help="open-rppg network: EfficientPhys.rlap (default), FacePhys.rlap, PhysFormer.rlap, PhysNet.rlap, ...")
+    p.add_argument("--panel", action="store_true",
+                   help="run the five-observer panel (PhysNet, FacePhys, EfficientPhys, PhysFormer .rlap and the "
+                   "classical POS) on the same frames and print their verdict")
+    p.add_argument("--true-bpm", default=None, metavar="N",
+                   help="with --panel: the clip's true heart rate; the verdict counts observers within 2 BPM of it "
+                   "(default: of the observers' median rate)")
     p.add_argument("--seed", type=int, default=0, help="seed of the 8-bit dither")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_observe)

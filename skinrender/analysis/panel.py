@@ -1,0 +1,104 @@
+"""A panel of five outside observers: four rPPG networks trained on real people and one classical method (POS).
+
+Each observer watches the same 8-bit frames (a clip is decoded and TPDF-dithered once,
+:func:`skinrender.analysis.observer.read_clip`): open-rppg 0.1.1's ``PhysNet.rlap`` (Yu et al., BMVC 2019),
+``FacePhys.rlap`` (open-rppg's default), ``EfficientPhys.rlap`` (Liu et al., WACV 2023) and ``PhysFormer.rlap`` (Yu et
+al., CVPR 2022), all trained on the RLAP recordings (:func:`skinrender.analysis.observer.observe_frames`), and POS
+(Wang et al. 2017, :mod:`skinrender.analysis.pos`), which learned nothing and so cannot have learned a dataset's
+look. Every observer's heart rate and signal-quality index (SQI) come from the same open-rppg functions.
+
+The verdict (:func:`panel_verdict`) counts the observers that agree: with the true rate, those within a tolerance of
+it; without it, those within the tolerance of the panel's median rate. A majority is more than half the panel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skinrender.errors import SkinrenderError
+
+__all__ = ["AGREE_TOLERANCE_BPM", "LOW_SQI", "PANEL", "observe_panel", "observe_panel_video", "panel_verdict"]
+
+#: The five observers, in the order they are run and printed.
+PANEL = ("PhysNet.rlap", "FacePhys.rlap", "EfficientPhys.rlap", "PhysFormer.rlap", "POS")
+
+#: SQI below which an observer counts as "quiet" (found no pulse). EfficientPhys.rlap measured the unanimated
+#: astronaut at 0.11 and animated clips at 0.33-0.79 (``tests/test_observer.py`` asserts the threshold; README, "The
+#: pulse is real to an outside observer"); POS read twelve seeded unmodulated clips of the astronaut's head at 0.10-0.18
+#: (the clips of ``tests/test_pos.py``, seeds 0-11).
+LOW_SQI = 0.2
+
+#: Default agreement tolerance in BPM: the +-2 BPM the observer tests assert.
+AGREE_TOLERANCE_BPM = 2.0
+
+
+def _within(rate, ref: float, tol: float) -> bool:
+    return rate is not None and abs(rate - ref) <= tol
+
+
+def _checked(models, true_bpm, tolerance_bpm) -> tuple[tuple[str, ...], float | None, float]:
+    """The panel's arguments, checked before any observer runs: ``models`` distinct known observer names, then
+    :func:`_checked_rates`."""
+    from skinrender.analysis.observer import OBSERVER_MODELS
+    from skinrender.analysis.pos import POS_NAME
+
+    models = tuple(models)
+    known = OBSERVER_MODELS + (POS_NAME,)
+    if not models or any(m not in known for m in models) or len(set(models)) != len(models):
+        raise SkinrenderError(f"the panel needs distinct observers from {', '.join(known)} (got {list(models)})")
+    return (models,) + _checked_rates(true_bpm, tolerance_bpm)
+
+
+def _checked_rates(true_bpm, tolerance_bpm) -> tuple[float | None, float]:
+    """``true_bpm`` None or a finite number > 0, ``tolerance_bpm`` a finite number > 0."""
+    from skinrender.checks import positive_float
+
+    true_bpm = None if true_bpm is None else positive_float("the true heart rate (BPM)", true_bpm)
+    return true_bpm, positive_float("the agreement tolerance (BPM)", tolerance_bpm)
+
+
+def panel_verdict(results: list[dict], true_bpm: float | None = None,
+                  tolerance_bpm: float = AGREE_TOLERANCE_BPM) -> dict:
+    """The panel's verdict on observer results (each with ``heart_rate_bpm``, None when none was found, and ``sqi``).
+
+    With ``true_bpm``: ``agree`` = observers within ``tolerance_bpm`` of it. Without: ``majority_rate_bpm`` = the
+    median of the rates found (None when none was) and ``agree`` = observers within ``tolerance_bpm`` of it.
+    ``majority`` = agree > n / 2; ``quiet`` = observers with SQI below :data:`LOW_SQI`.
+    """
+    if not results:
+        raise SkinrenderError("the panel needs at least one observer's result")
+    true_bpm, tol = _checked_rates(true_bpm, tolerance_bpm)
+    rates = [r["heart_rate_bpm"] for r in results if r["heart_rate_bpm"] is not None]
+    out = {"n_observers": len(results), "tolerance_bpm": tol}
+    if true_bpm is not None:
+        ref = out["true_bpm"] = true_bpm
+    else:
+        ref = out["majority_rate_bpm"] = float(np.median(rates)) if rates else None
+    out["agree"] = sum(_within(r["heart_rate_bpm"], ref, tol) for r in results) if ref is not None else 0
+    out["majority"] = out["agree"] > len(results) / 2
+    out["low_sqi"] = LOW_SQI
+    out["quiet"] = sum(r["sqi"] < LOW_SQI for r in results)
+    return out
+
+
+def observe_panel(frames: np.ndarray, fps: float, models=PANEL, *, true_bpm: float | None = None,
+                  tolerance_bpm: float = AGREE_TOLERANCE_BPM) -> dict:
+    """Every observer of ``models`` on the same uint8 frames (T, H, W, 3): ``{"observers": [result, ...],
+    "verdict": panel_verdict(...)}``; each result is ``{"model", "heart_rate_bpm", "sqi"}``."""
+    from skinrender.analysis.observer import check_frames, observe_frames
+    from skinrender.analysis.pos import POS_NAME, observe_pos
+
+    models, true_bpm, tol = _checked(models, true_bpm, tolerance_bpm)
+    frames, fps = check_frames(frames, fps)
+    results = [observe_pos(frames, fps) if m == POS_NAME else observe_frames(frames, fps, m) for m in models]
+    return {"observers": results, "verdict": panel_verdict(results, true_bpm, tol)}
+
+
+def observe_panel_video(path, seed: int = 0, models=PANEL, *, true_bpm: float | None = None,
+                        tolerance_bpm: float = AGREE_TOLERANCE_BPM) -> dict:
+    """:func:`observe_panel` on a clip (video file or png16 frame folder), decoded and dithered to 8 bits once."""
+    from skinrender.analysis.observer import read_clip
+
+    models, true_bpm, tol = _checked(models, true_bpm, tolerance_bpm)
+    frames, fps = read_clip(path, seed)
+    return {**observe_panel(frames, fps, models, true_bpm=true_bpm, tolerance_bpm=tol), "dithered_to_8bit": True}
