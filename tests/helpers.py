@@ -124,3 +124,56 @@ def seeded_rates(seed: int, n: int = 4, low: float = 50.0, high: float = 150.0) 
     """``n`` heart rates (BPM, one decimal) drawn uniformly over ``[low, high]`` by ``np.random.default_rng(seed)``:
     the rates an outside-observer test asserts, never values chosen to pass."""
     return [round(float(r), 1) for r in np.random.default_rng(seed).uniform(low, high, n)]
+
+
+def pulse_map_and_skin_power(clip, inputs, params, centre, skin_ref, n_frames=None):
+    """One pass over a clip: the per-pixel regression of (output - input) green onto the clip's applied pulse,
+    carried back to the reference frame with the known warp (code values per unit ``Pulse_t``), and the fraction
+    of the pulse power (squared change, all frames) that falls on the moved skin region ``skin_ref``."""
+    import json
+
+    import cv2
+
+    from skinrender.io.media import read_video_frames
+    from skinrender.post.tracking import similarity_matrix
+
+    side = json.loads(clip.with_suffix(".json").read_text())
+    pulse = np.array(side["frames"]["intensity_pulse"]) * np.array(side["frames"].get("pulse_weight", 1.0))
+    num, on, total = 0.0, 0.0, 0.0
+    for n, (out, inp) in enumerate(zip(read_video_frames(clip), inputs[:n_frames])):
+        diff = out[..., 1] - inp[..., 1].astype(np.float32)
+        m = similarity_matrix(params[n], centre)
+        region = cv2.warpAffine(skin_ref, m, diff.shape[::-1]) > 0
+        power = diff.astype(np.float64) ** 2
+        on, total = on + power[region].sum(), total + power.sum()
+        num = num + cv2.warpAffine(diff, cv2.invertAffineTransform(m), diff.shape[::-1]) * pulse[n]
+    n = len(inputs[:n_frames])
+    return num / np.sum(pulse[:n] ** 2), on / total
+
+
+def tracking_figures(clips: dict, video, params, centre, still_image_code, still_frames: int = 90) -> dict:
+    """The motion test's figures (tests/test_tracking.py, benchmarks/bench_tracking.py) from ``clips``: the moving
+    ``video`` animated with tracking (``"tracked"``) and with ``--track off`` (``"fixed"``), and the still photo
+    (``"still"``, at least ``still_frames`` frames).
+
+    ``map_corr``: correlation of each moving clip's unwarped amplitude map with the still map, over 64 x 64 cells of
+    8 x 8 px; ``map_rel_error_tracked``: the tracked map's relative L2 error; ``skin_power``: the fraction of each
+    clip's pulse power on the moved skin region, the still mask's support (mask > 0.01) widened by 4 px."""
+    import cv2
+    import imageio.v3 as iio
+
+    from skinrender.io.media import read_video_frames
+
+    inputs = list(read_video_frames(video))
+    mask = iio.imread(clips["tracked"].with_suffix(".mask.png")) / 65535.0
+    skin_ref = cv2.dilate((mask > 0.01).astype(np.float32), np.ones((9, 9), np.uint8))
+    small = lambda a: cv2.resize(a, (64, 64), interpolation=cv2.INTER_AREA).ravel()  # noqa: E731
+    still = small(pulse_map_and_skin_power(clips["still"], [still_image_code] * still_frames, np.zeros_like(params),
+                                           centre, skin_ref, still_frames)[0])
+    out = {"map_corr": {}, "skin_power": {}}
+    for name in ("tracked", "fixed"):
+        amp, out["skin_power"][name] = pulse_map_and_skin_power(clips[name], inputs, params, centre, skin_ref)
+        out["map_corr"][name] = float(np.corrcoef(small(amp), still)[0, 1])
+        if name == "tracked":
+            out["map_rel_error_tracked"] = float(np.linalg.norm(small(amp) - still) / np.linalg.norm(still))
+    return out

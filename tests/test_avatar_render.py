@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from skinrender.errors import SkinrenderError
+from skinrender.analysis.panel import LOW_SQI  # "no pulse found": the one threshold of every observer test
 from tests.helpers import make_sphere_bundle, write_map
 
 
@@ -221,7 +222,7 @@ def james_bundle(fast_lut, tmp_path_factory, james_dir):
 
     d = tmp_path_factory.mktemp("james_render")
     for name in ("james.obj", "james.obj.mtl", "james.jpg"):
-        shutil.copyfile(james_dir / name, d / name)        # never write next to ../shared
+        shutil.copyfile(james_dir / name, d / name)        # never write into the installed package
     b = make_bundle(d / "james.obj", licence="BSD-3-Clause", attribution="menpo3d 0.8.6")
     avatar_maps(b, lut=fast_lut, scale=0.125)
     return b
@@ -246,8 +247,6 @@ def test_render_avatar_on_the_scan_at_low_resolution(james_bundle, tmp_path):
 
 # --------------------------------------------------------------------------- the outside observer
 
-#: SQI below which a clip counts as "no pulse found" (tests/test_observer.py's threshold).
-LOW_SQI = 0.2
 #: 10 s at 30 fps, 256 x 256 pixels, 16 spp (fast mode: one primal and one derivative per clip).
 OBSERVER_CLIP = {"frames": 300, "fps": 30.0, "spp": 16, "resolution": (256, 256)}
 

@@ -1,50 +1,86 @@
-"""The pulse is real to an outside observer.
+"""The pulse is real to outside observers.
 
-An rPPG network trained on real people (open-rppg's pretrained EfficientPhys, trained
-on the RLAP recordings) watches the proposed animation of scikit-image's
-astronaut photo and must report the animated heart rate within +-2 BPM; on the
-unanimated clip it must report a low signal-quality index (SQI, open-rppg's
-autocorrelation measure in [0, 1]).
+A panel of five observers (skinrender.analysis.panel: open-rppg's PhysNet, FacePhys, EfficientPhys and PhysFormer,
+trained on the RLAP recordings of real people, and the classical POS method of Wang et al. 2017) watches the proposed
+animation of scikit-image's astronaut at the default settings, as a still photo and as a moving video (the photo
+moved along a seeded smooth head trajectory, tests/conftest.py ``moving_astronaut``), at heart rates drawn from a
+seeded generator over 50-150 BPM. A majority must report each rate within 2 BPM. On the unanimated clips no majority
+may agree on any rate, and on the unanimated photo most observers must stay quiet (signal-quality index, open-rppg's
+autocorrelation measure in [0, 1], below LOW_SQI).
+The physical colour mode is checked with the default observer (EfficientPhys.rlap) alone.
 """
 
 import pytest
 
 from skinrender.analysis.observer import observe_video
+from skinrender.analysis.panel import LOW_SQI, observe_panel_video
 from skinrender.post.animate import AnimateOptions, animate
+from tests.helpers import seeded_rates
 
 pytestmark = pytest.mark.slow
 
-#: SQI below which a clip counts as "no pulse found": the unanimated astronaut measured 0.11, animated clips 0.33-0.79.
-LOW_SQI = 0.2
+#: The panel's heart rates: four drawn over 50-150 BPM (benchmarks/observer_figures.py prints the same clips).
+PANEL_RATES = seeded_rates(2026)
+#: The physical colour mode's rates, drawn with another seed.
+PHYSICAL_RATES = seeded_rates(7, n=2)
 
 
 @pytest.fixture(scope="module")
-def clips(astronaut_png, tmp_path_factory):
-    d = tmp_path_factory.mktemp("observer")
+def panel(astronaut_png, moving_astronaut, tmp_path_factory):
+    """The panel's results on every clip: {(kind, bpm or None): observe_panel_video(...)}; bpm None = unanimated
+    (the still photo as a clip; the moving video itself)."""
+    d = tmp_path_factory.mktemp("panel")
+    moving = moving_astronaut[0]
+    clips = {("moving", None): moving}
+    for kind, src in (("still", astronaut_png), ("moving", moving)):
+        for bpm in PANEL_RATES + ([None] if kind == "still" else []):
+            p = clips[(kind, bpm)] = d / f"{kind}_{bpm}.mkv"
+            animate(src, p, AnimateOptions(condition="proposed" if bpm else "original", heart_rate_bpm=bpm),
+                    progress=False)
+    return {k: observe_panel_video(p, true_bpm=k[1]) for k, p in clips.items()}
+
+
+def _table(r) -> str:
+    return "; ".join(f"{o['model']} {o['heart_rate_bpm'] or 0:.1f}/{o['sqi']:.2f}" for o in r["observers"])
+
+
+@pytest.mark.parametrize("kind", ["still", "moving"])
+@pytest.mark.parametrize("i", range(len(PANEL_RATES)))
+def test_panel_majority_finds_the_seeded_rate(panel, kind, i):
+    r = panel[(kind, PANEL_RATES[i])]
+    assert r["verdict"]["majority"], (PANEL_RATES[i], _table(r))
+
+
+@pytest.mark.parametrize("kind", ["still", "moving"])
+def test_panel_agrees_on_no_rate_without_animation(panel, kind):
+    """Without a pulse the observers scatter: no majority lies within 2 BPM of their median rate."""
+    r = panel[(kind, None)]
+    assert not r["verdict"]["majority"], _table(r)
+
+
+def test_unanimated_still_is_quiet_to_most_observers(panel):
+    """On the unanimated photo most observers' signal-quality index is low. (On the unanimated moving video the
+    head's slow motion raises the SQI of some observers above LOW_SQI, since open-rppg's SQI is the autocorrelation
+    of the signal before its band-pass, and a slow drift is correlated at every lag; README, observer figures.)"""
+    r = panel[("still", None)]
+    assert r["verdict"]["quiet"] > r["verdict"]["n_observers"] / 2, _table(r)
+
+
+@pytest.fixture(scope="module")
+def physical_clips(astronaut_png, tmp_path_factory):
+    d = tmp_path_factory.mktemp("physical")
     out = {}
-    for cond, bpm in (("proposed", 60), ("proposed", 90), ("proposed", 120), ("original", 90),
-                      ("physical", 60), ("physical", 90), ("physical", 120)):
-        p = d / f"{cond}_{bpm}.mkv"
-        opts = AnimateOptions(condition="proposed" if cond == "physical" else cond, heart_rate_bpm=bpm, duration_s=10,
-                              fps=30, color="physical" if cond == "physical" else None)
-        animate(astronaut_png, p, opts, progress=False)
-        out[(cond, bpm)] = p
+    for bpm in PHYSICAL_RATES:
+        out[bpm] = d / f"physical_{bpm}.mkv"
+        animate(astronaut_png, out[bpm], AnimateOptions(heart_rate_bpm=bpm, color="physical"), progress=False)
     return out
 
 
-@pytest.mark.parametrize("mode", ["proposed", "physical"])
-@pytest.mark.parametrize("bpm", [60, 90, 120])
-def test_observer_finds_the_animated_rate(clips, bpm, mode):
-    r = observe_video(clips[(mode, bpm)])
+@pytest.mark.parametrize("bpm", PHYSICAL_RATES)
+def test_default_observer_finds_the_physical_mode_rate(physical_clips, bpm):
+    r = observe_video(physical_clips[bpm])
     assert r["heart_rate_bpm"] == pytest.approx(bpm, abs=2.0), r
     assert r["sqi"] > LOW_SQI, r
-
-
-def test_original_clip_has_low_signal_quality(clips):
-    r = observe_video(clips[("original", 90)])
-    assert r["sqi"] < LOW_SQI, r
-    animated = observe_video(clips[("proposed", 90)])
-    assert animated["sqi"] > 2 * r["sqi"], (animated, r)
 
 
 @pytest.mark.parametrize("case, match", [

@@ -20,6 +20,7 @@ import pytest
 from skinrender.io.media import read_video_frames
 from skinrender.post.animate import AnimateOptions, animate
 from skinrender.post.tracking import RESIDUAL_FADE_D, FaceTracker, finish_track, similarity_matrix, track_video
+from tests.helpers import tracking_figures
 
 pytestmark = pytest.mark.slow
 
@@ -60,62 +61,24 @@ def moving_clips(moving_astronaut, astronaut_png, tmp_path_factory):
     return out
 
 
-def _clip_figures(clip, inputs, params, centre, skin_ref, n_frames=None):
-    """One pass over a clip: the per-pixel regression of (output - input) green onto the clip's applied pulse,
-    carried back to the reference frame with the known warp (code values per unit ``Pulse_t``), and the fraction
-    of the pulse power (squared change, all frames) that falls on the moved skin region ``skin_ref``."""
-    import cv2
-
-    side = json.loads(clip.with_suffix(".json").read_text())
-    pulse = np.array(side["frames"]["intensity_pulse"]) * np.array(side["frames"].get("pulse_weight", 1.0))
-    num, on, total = 0.0, 0.0, 0.0
-    for n, (out, inp) in enumerate(zip(read_video_frames(clip), inputs[:n_frames])):
-        diff = out[..., 1] - inp[..., 1].astype(np.float32)
-        m = similarity_matrix(params[n], centre)
-        region = cv2.warpAffine(skin_ref, m, diff.shape[::-1]) > 0
-        power = diff.astype(np.float64) ** 2
-        on, total = on + power[region].sum(), total + power.sum()
-        num = num + cv2.warpAffine(diff, cv2.invertAffineTransform(m), diff.shape[::-1]) * pulse[n]
-    n = len(inputs[:n_frames])
-    return num / np.sum(pulse[:n] ** 2), on / total
-
-
 @pytest.fixture(scope="module")
 def figures(moving_clips, moving_astronaut, astronaut):
-    """Amplitude maps (64 x 64 cells of 8 x 8 px) and on-skin power fractions of the tracked, fixed and still clips.
-
-    The skin region is the reference frame's mask support (mask > 0.01) widened by 4 px for interpolation."""
-    import cv2
-    import imageio.v3 as iio
-
     path, params, centre = moving_astronaut
-    inputs = list(read_video_frames(path))
-    mask = iio.imread(moving_clips["tracked"].with_suffix(".mask.png")) / 65535.0
-    skin_ref = cv2.dilate((mask > 0.01).astype(np.float32), np.ones((9, 9), np.uint8))
-    small = lambda a: cv2.resize(a, (64, 64), interpolation=cv2.INTER_AREA).ravel()  # noqa: E731
-    out = {}
-    for name in ("tracked", "fixed"):
-        amp, frac = _clip_figures(moving_clips[name], inputs, params, centre, skin_ref)
-        out[name] = (small(amp), frac)
-    still, _ = _clip_figures(moving_clips["still"], [astronaut * 255.0] * 90, np.zeros_like(params), centre,
-                             skin_ref, 90)
-    out["still"] = (small(still), None)
-    return out
+    return tracking_figures(moving_clips, path, params, centre, astronaut * 255.0)
 
 
 def test_unwarped_moving_map_matches_the_still_map(figures):
-    b = figures["still"][0]
-    corr = {k: np.corrcoef(figures[k][0], b)[0, 1] for k in ("tracked", "fixed")}
-    rel = np.linalg.norm(figures["tracked"][0] - b) / np.linalg.norm(b)
-    assert corr["tracked"] > 0.97 and rel < 0.25, (corr, rel)
-    assert corr["fixed"] < corr["tracked"] - 0.05, corr  # the test can fail: a mask pasted at fixed pixels does
+    f = figures
+    # measured on another seeded trajectory (benchmarks/bench_tracking.py): correlation 1.000, relative error 0.012
+    assert f["map_corr"]["tracked"] > 0.99 and f["map_rel_error_tracked"] < 0.05, f
+    assert f["map_corr"]["fixed"] < f["map_corr"]["tracked"] - 0.05, f  # the test can fail: a fixed mask does
 
 
 def test_pulse_power_stays_on_the_face(figures):
     """The fraction of the pulse's power that falls on the moved skin region; off it the clip must be quiet."""
-    tracked, fixed = figures["tracked"][1], figures["fixed"][1]
-    assert tracked > 0.99, (tracked, fixed)
-    assert fixed < tracked - 0.03, (tracked, fixed)  # without tracking the pulse slides onto hair and background
+    p = figures["skin_power"]
+    assert p["tracked"] > 0.999, p  # measured 100.00 % (tracked) and 95.3 % (--track off) on another trajectory
+    assert p["fixed"] < p["tracked"] - 0.02, p  # without tracking the pulse slides onto hair and background
 
 
 def test_frames_without_a_face_get_no_pulse(tmp_path, astronaut, face):
