@@ -1,6 +1,6 @@
 """Outside observer on the rendered scan avatar (issue 5's Done-when).
 
-Copies ../shared/assets/james_scan into a temporary folder, fits its maps (full LUT), bakes the learned perfusion
+Copies the shipped scan (skinrender/data/james_scan) into a temporary folder, fits its maps (full LUT), bakes the learned perfusion
 texture, renders 10 s, 30 fps sequences at 60/90/120 BPM and with no pulse (amplitude 0), and prints what open-rppg's
 networks find in each lossless preview video.
 
@@ -13,11 +13,9 @@ networks find in each lossless preview video.
 from __future__ import annotations
 
 import argparse
-import shutil
 import tempfile
 from pathlib import Path
 
-JAMES = Path(__file__).resolve().parent.parent.parent / "shared" / "assets" / "james_scan"
 
 
 def main():
@@ -27,19 +25,16 @@ def main():
     ap.add_argument("--bpm", default="60,90,120,0", help="heart rates, comma list; 0 = no pulse")
     ap.add_argument("--models", default="EfficientPhys.rlap,FacePhys.rlap")
     a = ap.parse_args()
-    if not JAMES.is_dir():
-        raise SystemExit("../shared/assets/james_scan is absent")
     from skinrender.avatar.bundle import make_bundle
     from skinrender.avatar.maps import avatar_maps
     from skinrender.avatar.perfusion import bake_perfusion
     from skinrender.avatar.render import render_avatar
     from skinrender.analysis.observer import observe_video
+    from skinrender.datasets.scan import JAMES_ATTRIBUTION, JAMES_LICENCE, copy_james_scan
 
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
-        for name in ("james.obj", "james.obj.mtl", "james.jpg"):
-            shutil.copyfile(JAMES / name, d / name)
-        b = make_bundle(d / "james.obj", licence="BSD-3-Clause", attribution="menpo3d 0.8.6")
+        b = make_bundle(copy_james_scan(d), licence=JAMES_LICENCE, attribution=JAMES_ATTRIBUTION)
         avatar_maps(b, scale=0.25)
         bake_perfusion(b, figure=False)
         models = a.models.split(",")

@@ -11,7 +11,7 @@ separately.  The timed run is ``skinrender.avatar.render.render_avatar`` in fast
 
     python benchmarks/bench_avatar.py [--bundle B.json] [--frames 300] [--resolution 512x512] [--spp 64]
 
-Default bundle: a copy of ``../shared/assets/james_scan`` in ``$SKINRENDER_CACHE/bench_avatar`` (or
+Default bundle: a copy of the shipped scan (``skinrender/data/james_scan``) in ``$SKINRENDER_CACHE/bench_avatar`` (or
 ``~/.cache/skinrender/bench_avatar``).  Uses the full skin LUT (built on first use).
 """
 
@@ -19,14 +19,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-JAMES = REPO.parent / "shared" / "assets" / "james_scan"
 
 
 def _cache() -> Path:
@@ -40,16 +36,14 @@ def prepare_bundle() -> tuple[Path, dict]:
     from skinrender.avatar.maps import avatar_maps
     from skinrender.avatar.perfusion import bake_perfusion
 
-    if not JAMES.is_dir():
-        sys.exit("../shared/assets/james_scan is absent; pass --bundle with a bundle that has maps")
+    from skinrender.datasets.scan import JAMES_ATTRIBUTION, JAMES_LICENCE, copy_james_scan
+
     d = _cache()
     d.mkdir(parents=True, exist_ok=True)
     b = d / "james.avatar.json"
     cost = {}
     if not b.is_file():
-        for name in ("james.obj", "james.obj.mtl", "james.jpg"):
-            shutil.copyfile(JAMES / name, d / name)
-        make_bundle(d / "james.obj", licence="BSD-3-Clause", attribution="menpo3d 0.8.6")
+        make_bundle(copy_james_scan(d), licence=JAMES_LICENCE, attribution=JAMES_ATTRIBUTION)
     maps = load_bundle(b).map_paths
     if "melanin" not in maps:
         t = time.perf_counter()

@@ -11,8 +11,13 @@ paper).  Output folder::
     side_by_side.mkv                   original | baseline | proposed
     scanlines.png                      the paper's Fig. 1/2 view (5x magnified)
     mask_heatmap.png                   the learned perfusion mask over the face
-    observer.json                      what an rPPG network trained on real people finds
+    observer.json                      what an rPPG network trained on real people finds (photo and avatar clips)
     chart/                             a rendered spectral skin-chart sequence (EXR + sequence.json)
+    avatar/scan/                       the shipped 3-D face scan (menpo3d's james, BSD-3-Clause, with its LICENSE and
+                                       AUTHORS), its bundle james.avatar.json, fitted skin/melanin/blood maps and
+                                       the baked perfusion map (EXR)
+    avatar/sequence/                   the pulsing avatar rendered spectrally: EXR frames, sequence.json ground
+                                       truth, avatar_render.json, preview.mkv (lossless)
 """
 
 from __future__ import annotations
@@ -26,10 +31,16 @@ from skinrender.io.atomic import json_default, atomic_dir
 from skinrender.io.outputs import output_lock, prepare_output
 from skinrender.post.animate import AnimateOptions, animate
 
-__all__ = ["run_demo", "DEMO_BPM"]
+__all__ = ["run_demo", "demo_avatar", "DEMO_BPM", "DEMO_AVATAR_CLIP"]
 
 DEMO_BPM = 72.0
 DEMO_CONDITIONS = ("original", "baseline", "proposed")
+#: The demo's avatar clip: 10 s at 30 fps (what the observer needs), 256 x 256 pixels, 16 samples per pixel on the
+#: fast path (one primal and one derivative render, frames synthesised): about 20 s of rendering on 2 cores.
+DEMO_AVATAR_CLIP = {"frames": 300, "fps": 30.0, "spp": 16, "resolution": (256, 256)}
+#: The maps are fitted on the texture at a quarter of its sides (600 x 400), the perfusion baked from three views.
+DEMO_AVATAR_MAP_SCALE = 0.25
+DEMO_AVATAR_VIEWS_DEG = (-30.0, 0.0, 30.0)
 
 
 def _side_by_side(paths, out: Path) -> None:
@@ -51,6 +62,35 @@ def _print_amplitude(a: dict) -> None:
               f"{a['predicted_green_percent_per_unit_std']:.3g} % green per unit pulse std x "
               f"{a['waveform_pp_std_units']:.2f} std = {a['green_pp_percent']:.3g} % peak to peak "
               f"(gamma {a['gamma']:.3g}; the paper's 0.15 is --gamma 0.15)")
+
+
+def demo_avatar(folder, *, clip: dict = DEMO_AVATAR_CLIP, lut=None, progress: bool = True,
+                observe: bool = True) -> dict:
+    """The main job on the shipped scan, into ``folder``: bundle, maps (fitted with ``lut``, default the cached
+    full table), perfusion bake, a pulsing spectral sequence of ``clip`` (``render_avatar``'s frames, fps, spp,
+    resolution), and what the outside observer finds in its preview."""
+    from skinrender.avatar.bundle import make_bundle
+    from skinrender.avatar.maps import avatar_maps
+    from skinrender.avatar.perfusion import bake_perfusion
+    from skinrender.avatar.render import render_avatar
+    from skinrender.datasets.scan import JAMES_ATTRIBUTION, JAMES_LICENCE, copy_james_scan
+
+    folder = Path(folder)
+    bundle = make_bundle(copy_james_scan(folder / "scan"), licence=JAMES_LICENCE, attribution=JAMES_ATTRIBUTION)
+    avatar_maps(bundle, scale=DEMO_AVATAR_MAP_SCALE, lut=lut)
+    bake_perfusion(bundle, views=DEMO_AVATAR_VIEWS_DEG, resolution=256)
+    print(f"  {folder.name}/scan/: the shipped scan, its bundle, maps and perfusion written")
+    rec = render_avatar(bundle, folder / "sequence", bpm=DEMO_BPM, progress=progress, **clip)
+    out = {"bundle": f"{folder.name}/scan/{bundle.name}", "sequence": f"{folder.name}/sequence",
+           "frames": rec["n_frames"], "seconds_render": rec["seconds_render"]}
+    print(f"  {folder.name}/sequence/ rendered: {rec['n_frames']} EXR frames, sequence.json, preview.mkv")
+    if observe:
+        from skinrender.analysis.observer import observe_video
+
+        r = out["observer"] = observe_video(folder / "sequence" / "preview.mkv")
+        hr = r["heart_rate_bpm"]
+        print(f"  observer ({r['model']}) on the avatar: {hr if hr is None else round(hr, 1)} BPM, SQI {r['sqi']:.2f}")
+    return out
 
 
 def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = True, render: bool = True,
@@ -110,6 +150,11 @@ def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = Tr
 
             summary["chart"] = {"folder": "chart", "frames": render_chart_demo(tmp / "chart", progress=progress)["n_frames"]}
             print("  chart/ rendered")
+            summary["avatar"] = demo_avatar(tmp / "avatar", progress=progress, observe=observe)
+            if observe:
+                summary["observer"]["avatar"] = summary["avatar"]["observer"]
+                (tmp / "observer.json").write_text(json.dumps(summary["observer"], indent=2, default=json_default)
+                                                   + "\n")
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
     print(f"demo written to {out_dir}")
     return summary

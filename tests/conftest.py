@@ -13,8 +13,6 @@ if "SKINRENDER_TEST_KEEP_CACHE" not in os.environ:
 
     os.environ["SKINRENDER_CACHE"] = tempfile.mkdtemp(prefix="skinrender-test-cache-")
 SHARED = REPO.parent / "shared"
-#: The real textured face scan (menpo3d's "james", BSD-3-Clause), present where the shared material is mounted.
-JAMES = SHARED / "assets" / "james_scan"
 
 
 @pytest.fixture
@@ -26,10 +24,10 @@ def shared_dir():
 
 @pytest.fixture(scope="session")
 def james_dir():
-    """The shared james scan folder; skips where it is absent (a user's fresh clone has none). Never write into it."""
-    if not JAMES.is_dir():
-        pytest.skip("../shared is absent (a user's fresh clone has none): skipping tests on the shared james scan")
-    return JAMES
+    """The shipped james scan folder (skinrender.datasets.scan). Never write into it: copy it first."""
+    from skinrender.datasets.scan import james_scan_dir
+
+    return james_scan_dir()
 
 
 @pytest.fixture(scope="session")

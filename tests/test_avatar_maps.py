@@ -85,7 +85,7 @@ def _window(a, r, c, h=3):
 def test_texture_skin_mask_on_the_james_scan(james_texture_quarter, james_dir):
     mask, info = texture_skin_mask(james_texture_quarter)
     assert mask.shape == (400, 600) and mask.dtype == np.float32
-    # regions read off the 600x400 texture (../shared/assets/james_scan/james.jpg, left view): (row, col)
+    # regions read off the 600x400 texture (skinrender/data/james_scan/james.jpg, left view): (row, col)
     skin = {"forehead": (120, 140), "cheek": (210, 120), "neck": (330, 130), "right-view cheek": (210, 480)}
     not_skin = {"hair": (70, 100), "shirt": (350, 60), "background": (50, 300), "lips": (262, 175),
                 "right-view hair": (60, 450), "right-view shirt": (370, 560)}

@@ -100,7 +100,7 @@ def james_bundle(fast_lut, tmp_path, james_dir):
     from skinrender.avatar.maps import avatar_maps
 
     for name in ("james.obj", "james.obj.mtl", "james.jpg"):
-        shutil.copyfile(james_dir / name, tmp_path / name)     # a temporary copy: never write next to ../shared
+        shutil.copyfile(james_dir / name, tmp_path / name)     # a temporary copy: never write into the installed package
     b = make_bundle(tmp_path / "james.obj", licence="BSD-3-Clause", attribution="menpo3d 0.8.6")
     avatar_maps(b, lut=fast_lut, scale=0.125)                 # downscaled texture: 300 x 200 maps
     return b

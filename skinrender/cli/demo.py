@@ -17,10 +17,11 @@ def cmd_demo(args) -> int:
 
 def add_demo_parser(sub) -> None:
     """Add ``demo`` to an argparse subparsers object."""
-    p = sub.add_parser("demo", help="run the main job on scikit-image's astronaut photo (and a rendered skin chart)")
+    p = sub.add_parser("demo", help="run the main job: the shipped face scan as a pulsing rendered avatar, "
+                       "scikit-image's astronaut photo animated, a rendered skin chart")
     p.add_argument("-o", "--output", default="demo_out", metavar="DIR")
     add_overwrite(p, "a demo folder skinrender wrote")
-    p.add_argument("--no-render", action="store_true", help="skip the Mitsuba skin-chart sequence")
+    p.add_argument("--no-render", action="store_true", help="skip the Mitsuba renders (skin chart and avatar)")
     p.add_argument("--no-observer", action="store_true", help="skip the rPPG outside-observer check")
     add_quiet(p)
     p.set_defaults(func=cmd_demo)
