@@ -158,3 +158,23 @@ def test_video_without_any_face_is_refused_with_what_to_do(tmp_path):
     with pytest.raises(NoFaceError, match=r"no face found in any of the 12 frames.*--mask uniform.*--track off"):
         animate(video, tmp_path / "out.mkv", AnimateOptions(heart_rate_bpm=60), progress=False)
     assert not (tmp_path / "out.mkv").exists() and not (tmp_path / "out.json").exists()
+
+
+def test_pulse_fades_as_the_face_turns_away(astronaut, face):
+    """A turn foreshortens the face: squeezing it across by s is what turning a flat face by acos(s) about the
+    vertical axis does. The tracker's turn measure follows s while the flow tracks, and the pulse weight is whole up
+    to 30 degrees (s = 0.87) and below 0.1 from 53 degrees (s = 0.6) on, also after the flow has lost the face.
+    (On the astronaut at half size the flow loses it at s = 0.65 and the weight then stays at 0.1-0.3.)"""
+    import cv2
+
+    img = astronaut * 255.0
+    cx = face.center_xy[0]
+    squeeze = np.concatenate([np.ones(10), np.linspace(1.0, 0.4, 40), np.full(10, 0.4)])
+    frames = [np.rint(cv2.warpAffine(img, np.array([[s, 0, cx * (1 - s)], [0, 1, 0]]), img.shape[1::-1],
+                                     borderMode=cv2.BORDER_REFLECT101)) for s in squeeze]
+    track, _ = track_video(frames, 30.0)
+    flow = np.array([m == "flow" for m in track.method])
+    assert track.detected.all() and flow[1:][squeeze[1:] >= 0.6].all()
+    assert np.abs(track.turn_cos[flow] - squeeze[flow]).max() < 0.06
+    assert track.visibility[squeeze >= np.cos(np.radians(30))].min() > 0.95
+    assert track.visibility[squeeze <= 0.6].max() < 0.1

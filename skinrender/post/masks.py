@@ -42,6 +42,7 @@ from skinrender.post.face import NO_FACE_HINT, Face, detect_face
 _OTHER_MASK_HINT = "use the skin-segmentation mask, the uniform mask or a mask file instead"
 
 __all__ = [
+    "smoothstep",
     "check_mask",
     "LAYERS",
     "learned_mask",
@@ -167,7 +168,8 @@ def tscan_crop_box(face: Face, shape: tuple[int, int]) -> tuple[int, int, int, i
     return int(x0), int(y0), int(x1), int(y1)
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """The cubic ``3x^2 - 2x^3`` on ``x`` clipped to [0, 1]: the soft edge of every fade in :mod:`skinrender.post`."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
@@ -208,7 +210,7 @@ def feature_weight(face: Face, shape: tuple[int, int]) -> np.ndarray:
     for kp, up, ax, ay in FEATURE_HOLES.values():
         cu, cv = face_point(face, kp) - [0.0, up]
         r = np.hypot((u - cu) / ax, (v - cv) / ay)
-        weight *= _smoothstep((r - HOLE_R0) / (HOLE_R1 - HOLE_R0)).astype(np.float32)
+        weight *= smoothstep((r - HOLE_R0) / (HOLE_R1 - HOLE_R0)).astype(np.float32)
     return weight
 
 
@@ -220,7 +222,7 @@ def head_ellipse(face: Face, shape: tuple[int, int]) -> np.ndarray:
     """
     u, v = face_coordinates(face, shape)
     r = np.hypot(u / HEAD_ELLIPSE["semi_x_d"], (v - HEAD_ELLIPSE["down_d"]) / HEAD_ELLIPSE["semi_y_d"])
-    return _smoothstep((HEAD_R1 - r) / (HEAD_R1 - HEAD_R0)).astype(np.float32)
+    return smoothstep((HEAD_R1 - r) / (HEAD_R1 - HEAD_R0)).astype(np.float32)
 
 
 # --------------------------------------------------------------------------- baseline
@@ -553,7 +555,7 @@ def _input_window(ext_box, n_input: int, shape) -> np.ndarray:
 
     def ramp(lo, hi, n):
         t = np.arange(n) + 0.5
-        return _smoothstep(np.minimum(t - lo, hi - t) / (INPUT_EDGE_PX * (hi - lo) / n_input))
+        return smoothstep(np.minimum(t - lo, hi - t) / (INPUT_EDGE_PX * (hi - lo) / n_input))
 
     return np.outer(ramp(Y0, Y1, h), ramp(X0, X1, w)).astype(np.float32)
 

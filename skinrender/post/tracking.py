@@ -18,10 +18,21 @@ Per frame (:class:`FaceTracker`):
    ICPR 2010) exceeds :data:`FB_ERROR_PX` are dropped, and a RANSAC similarity fit to the rest
    (M. Fischler, R. Bolles, CACM 24 (1981) 381) replaces the keypoint transform when at least
    :data:`MIN_FLOW_POINTS` points agree.  Tracking always starts from the reference frame, so it does not drift.
-3. **Out-of-plane rotation.** A similarity transform models motion in the image plane.  When the head turns away,
-   the keypoints stop fitting a similarity of the reference keypoints; the fit's RMS residual in units of the
-   inter-ocular distance, ``rho``, measures that.  The frame's quality is ``1 - smoothstep((rho - RHO_0) /
-   (RHO_1 - RHO_0))`` (:data:`RESIDUAL_FADE_D`).
+3. **Out-of-plane rotation.** A similarity transform models motion in the image plane; when the head turns away the
+   warped mask no longer fits the face, so the pulse fades.  Two measures, multiplied:
+
+   * *foreshortening* ``q``: turning a face that is roughly flat by an angle ``phi`` about the vertical axis (yaw)
+     shortens its image across by ``cos phi``, about the horizontal axis (pitch) along; any similarity motion
+     shortens neither.  ``q`` is the ratio of the singular values of a full affine (RANSAC) fit to the flow points,
+     about ``cos phi``.  Where the flow fails, the keypoints give it instead: ``min(a, 1/a)`` of the ratio ``a`` of
+     the inter-ocular to the eye-to-mouth distance relative to the reference's; BlazeFace's keypoints follow a
+     squeeze of the face only partly (a face squeezed across to half its width reads ``q = 0.84``,
+     tests/test_tracking.py), so there ``q`` errs towards frontal, and it is capped by the last ``q`` the flow
+     measured: a head that turned away stays faded while the flow has lost it.  The weight is
+     ``smoothstep((q - cos 60 deg) / (cos 30 deg - cos 60 deg))`` (:data:`TURN_FADE_DEG`): whole up to 30 degrees,
+     none beyond 60;
+   * *misfit*: the RMS residual ``rho`` of the keypoint similarity fit, in inter-ocular distances; the weight is
+     ``1 - smoothstep((rho - RHO_0) / (RHO_1 - RHO_0))`` (:data:`RESIDUAL_FADE_D`).
 
 Over the clip (:func:`finish_track`): the transform parameters are smoothed in time with a Gaussian of
 :data:`SMOOTH_S` seconds (non-causal: the whole clip is known), so the mask does not jitter with the detector;
@@ -40,11 +51,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from skinrender.post.face import Face, detect_faces
+from skinrender.post.masks import head_ellipse, smoothstep
 
 __all__ = [
     "SMOOTH_S",
     "FADE_S",
     "RESIDUAL_FADE_D",
+    "TURN_FADE_DEG",
     "FB_ERROR_PX",
     "MIN_FLOW_POINTS",
     "FaceTrack",
@@ -63,10 +76,10 @@ FADE_S = 0.2
 #: ``(RHO_0, RHO_1)``: the keypoint similarity-fit residual (RMS, in inter-ocular distances) at which the quality
 #: starts to fall and reaches 0.  RHO_0 lies above BlazeFace's own keypoint errors on in-plane motion, where the
 #: residual stays at 0.04 median and 0.11 at most (the warped astronaut of tests/test_tracking.py); RHO_1 is 2.5
-#: times that.  The residual's growth with head yaw has not been measured here (that needs a rotating 3-D head):
-#: a turn of tens of degrees moves the nose tip by a fair part of d relative to the eyes, so the fade falls in
-#: that range, not at a measured angle.
+#: times that.  It catches what is neither in-plane motion nor a clean turn (a face deformed, a wrong keypoint).
 RESIDUAL_FADE_D = (0.12, 0.3)
+#: Head turn (degrees) at which the foreshortening weight starts to fall and reaches 0 (module doc, step 3).
+TURN_FADE_DEG = (30.0, 60.0)
 #: Forward-backward tracking error (pixels) above which a flow point is dropped (Kalal et al. 2010).
 FB_ERROR_PX = 1.0
 #: Points a RANSAC similarity fit to the flow needs before it replaces the keypoint transform.
@@ -97,6 +110,12 @@ def _params(matrix: np.ndarray, centre) -> np.ndarray:
     return np.array([np.log(np.hypot(a, b)), np.arctan2(b, a), t[0], t[1]])
 
 
+def _aspect(face: Face) -> float:
+    """Inter-ocular distance over the eye-midpoint-to-mouth distance (module doc, step 3)."""
+    re, le, mouth = face.keypoint("right_eye"), face.keypoint("left_eye"), face.keypoint("mouth_center")
+    return float(np.hypot(*(le - re)) / max(np.hypot(*(mouth - (re + le) / 2.0)), 1e-9))
+
+
 def _grey(frame_code: np.ndarray) -> np.ndarray:
     import cv2
 
@@ -110,7 +129,8 @@ class FaceTrack:
     ``params`` (T, 4) ``(log s, theta, tx, ty)`` per frame, smoothed; ``visibility`` (T,) the pulse weight;
     ``detected`` (T,) whether a face was found; ``method`` per frame: ``"flow"``, ``"keypoints"`` or ``"none"``;
     ``boxes`` per frame the detected face box ``(x0, y0, x1, y1)`` or None; ``reference_frame`` the frame the
-    mask was computed on (None: no face in the clip).
+    mask was computed on (None: no face in the clip); ``residual_d`` the keypoint-fit residual and ``turn_cos`` the
+    foreshortening ``q`` (about the cosine of the head's turn) of step 3 of the module doc, NaN without a face.
     """
 
     reference_frame: int | None
@@ -121,6 +141,7 @@ class FaceTrack:
     method: list[str]
     boxes: list
     residual_d: np.ndarray
+    turn_cos: np.ndarray
     fps: float
 
     def matrix(self, n: int) -> np.ndarray:
@@ -143,6 +164,7 @@ class FaceTrack:
             "method": "BlazeFace keypoints (LMEDS similarity), refined by pyramidal Lucas-Kanade flow from the "
                       "reference frame (RANSAC similarity); Gaussian smoothing in time",
             "smooth_s": SMOOTH_S, "fade_s": FADE_S, "residual_fade_d": list(RESIDUAL_FADE_D),
+            "turn_fade_deg": list(TURN_FADE_DEG),
             "no_face_frames": self.no_face_frames,
             "frames": {
                 "scale": [round(float(np.exp(v)), 6) for v in p[:, 0]],
@@ -152,6 +174,7 @@ class FaceTrack:
                 "method": self.method,
                 "face_box_xyxy": [None if b is None else [round(float(v), 2) for v in b] for b in self.boxes],
                 "keypoint_residual_d": [None if not np.isfinite(r) else round(float(r), 4) for r in self.residual_d],
+                "turn_cos": [None if not np.isfinite(q) else round(float(q), 4) for q in self.turn_cos],
             },
         }
 
@@ -164,6 +187,7 @@ class FaceTracker:
     reference: Face | None = None
     reference_frame: int | None = None
     _records: list = field(default_factory=list)
+    _last_flow_q: float = 1.0  # the foreshortening of the last frame the flow tracked
 
     def step(self, frame_code: np.ndarray) -> None:
         """Track the face into the next frame (float32 code values 0-255)."""
@@ -172,19 +196,24 @@ class FaceTracker:
         if self.reference is None:
             if faces:
                 self._set_reference(faces[0], frame_code, n)
-                self._records.append((np.zeros(4), "keypoints", faces[0].box_xyxy.copy(), 0.0))
+                self._records.append((np.zeros(4), "keypoints", faces[0].box_xyxy.copy(), 0.0, 1.0))
             else:
-                self._records.append((None, "none", None, np.nan))
+                self._records.append((None, "none", None, np.nan, np.nan))
             return
         face = self._nearest(faces)
         if face is None:
-            self._records.append((None, "none", None, np.nan))
+            self._records.append((None, "none", None, np.nan, np.nan))
             return
         matrix, residual = self._keypoint_fit(face)
         refined = self._flow_fit(frame_code, matrix)
-        method = "keypoints" if refined is None else "flow"
-        self._records.append((_params(matrix if refined is None else refined, self.centre), method,
-                              face.box_xyxy.copy(), residual))
+        if refined is None:
+            a = _aspect(face) / _aspect(self.reference)
+            q = min(min(a, 1.0 / a) if a > 0 else np.nan, self._last_flow_q)
+            self._records.append((_params(matrix, self.centre), "keypoints", face.box_xyxy.copy(), residual, q))
+        else:
+            self._last_flow_q = refined[1]
+            self._records.append((_params(refined[0], self.centre), "flow", face.box_xyxy.copy(), residual,
+                                  refined[1]))
 
     @property
     def centre(self) -> np.ndarray:
@@ -192,8 +221,6 @@ class FaceTracker:
 
     def _set_reference(self, face: Face, frame_code: np.ndarray, n: int) -> None:
         import cv2
-
-        from skinrender.post.masks import head_ellipse
 
         self.reference, self.reference_frame = face, n
         self.reference_image = np.array(frame_code, np.float32)
@@ -231,8 +258,9 @@ class FaceTracker:
         d = max(self.reference.eye_frame()[3] * float(np.hypot(matrix[0, 0], matrix[1, 0])), 1e-9)
         return matrix, float(np.sqrt(np.mean(np.sum((pred - dst) ** 2, axis=1)))) / d
 
-    def _flow_fit(self, frame_code: np.ndarray, guess: np.ndarray) -> np.ndarray | None:
-        """The RANSAC similarity of the reference corners tracked into this frame, or None if too few agree."""
+    def _flow_fit(self, frame_code: np.ndarray, guess: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """The RANSAC similarity of the reference corners tracked into this frame and the foreshortening ``q`` of
+        a full RANSAC affine fit to them (its singular values' ratio), or None if too few points agree."""
         import cv2
 
         if len(self._ref_points) < MIN_FLOW_POINTS:
@@ -254,7 +282,9 @@ class FaceTracker:
                                                       ransacReprojThreshold=RANSAC_PX)
         if matrix is None or int(inliers.sum()) < MIN_FLOW_POINTS:
             return None
-        return matrix
+        affine, _ = cv2.estimateAffine2D(p0[good], p1[good], method=cv2.RANSAC, ransacReprojThreshold=RANSAC_PX)
+        sv = np.linalg.svd(affine[:, :2], compute_uv=False) if affine is not None else None
+        return matrix, (float(sv[1] / sv[0]) if sv is not None and sv[0] > 0 else np.nan)
 
 
 def track_video(frames, fps: float, *, progress: bool = False) -> tuple[FaceTrack, np.ndarray | None]:
@@ -284,13 +314,24 @@ def finish_track(tracker: FaceTracker) -> FaceTrack:
         raw[:, 1] = np.unwrap(raw[:, 1])
         held = np.array([raw[np.argmin(np.abs(idx - i))] for i in range(n)])  # no-face frames hold the nearest
         params = gaussian_filter1d(held, SMOOTH_S * tracker.fps, axis=0, mode="nearest")
-    r0, r1 = RESIDUAL_FADE_D
-    x = np.clip((np.where(np.isfinite(residual), residual, r1) - r0) / (r1 - r0), 0.0, 1.0)
-    quality = np.where(detected, 1.0 - x * x * (3.0 - 2.0 * x), 0.0)
+    turn_cos = np.array([r[4] for r in recs], np.float64)
+    quality = np.where(detected, _turn_weight(turn_cos) * _misfit_weight(residual), 0.0)
     quality = gaussian_filter1d(quality, SMOOTH_S * tracker.fps, mode="nearest")
     visibility = np.where(detected, np.clip(quality, 0.0, 1.0) * _fade(detected, FADE_S * tracker.fps), 0.0)
     return FaceTrack(tracker.reference_frame, centre, params, visibility, detected, [r[1] for r in recs],
-                     [r[2] for r in recs], residual, tracker.fps)
+                     [r[2] for r in recs], residual, turn_cos, tracker.fps)
+
+
+def _turn_weight(turn_cos: np.ndarray) -> np.ndarray:
+    """The foreshortening weight: 1 up to TURN_FADE_DEG[0], 0 beyond TURN_FADE_DEG[1] (NaN: 0)."""
+    c0, c1 = np.cos(np.radians(TURN_FADE_DEG))
+    return smoothstep((np.nan_to_num(turn_cos, nan=0.0) - c1) / (c0 - c1))
+
+
+def _misfit_weight(residual_d: np.ndarray) -> np.ndarray:
+    """The weight of each frame's keypoint-fit residual (module doc, step 3)."""
+    r0, r1 = RESIDUAL_FADE_D
+    return 1.0 - smoothstep((np.where(np.isfinite(residual_d), residual_d, r1) - r0) / (r1 - r0))
 
 
 def _fade(detected: np.ndarray, fade_frames: float) -> np.ndarray:
