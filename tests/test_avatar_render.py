@@ -111,6 +111,24 @@ def test_tone_map_is_srgb_with_one_exposure():
         exposure_for(np.zeros((4, 4, 3)), np.ones((4, 4), bool))
 
 
+def test_tone_map_keeps_the_hue_of_highlights():
+    """A bright, slightly tinted white (the scan's collar, ~(0.84, 0.98, 0.89) in its texture) keeps its hue in the
+    preview: per-channel clipping at 1 had made it saturated yellow-green. Below the knee nothing changes."""
+    from skinrender.avatar.render import PREVIEW_KNEE, tone_map
+    from skinrender.colorimetry import decode_srgb, encode_srgb
+
+    rng = np.random.default_rng(5)
+    rgb = rng.uniform(0.2, 1.0, (64, 1, 3)).astype(np.float32) * rng.uniform(1.0, 3.0, (64, 1, 1)).astype(np.float32)
+    out = decode_srgb(tone_map(rgb, 1.0) / 255.0)
+    chroma = lambda a: a / a.sum(-1, keepdims=True)  # noqa: E731
+    assert np.abs(chroma(out) - chroma(rgb)).max() < 2e-3
+    assert out.max() <= 1.0 + 1e-6
+    m = rgb.max(-1)
+    assert np.all(np.diff(out.max(-1)[np.argsort(m[:, 0])], axis=0) >= -1e-6)  # brighter stays brighter
+    dim = np.full((1, 1, 3), 0.9 * PREVIEW_KNEE, np.float32) * np.array([0.5, 1.0, 0.7], np.float32)
+    assert np.allclose(tone_map(dim, 1.0), 255.0 * encode_srgb(dim), atol=1e-3)
+
+
 # --------------------------------------------------------------------------- small bundle
 
 def test_render_avatar_writes_sequence_preview_and_aovs(sphere_render):
@@ -243,6 +261,31 @@ def test_render_avatar_on_the_scan_at_low_resolution(james_bundle, tmp_path):
     pulse = np.array([f["pulse"] for f in r["sidecar"]["frames"]])
     assert np.corrcoef(lin[:, skin, 1].mean(axis=1), pulse)[0, 1] < -0.99
     assert np.isfinite(lin).all()
+
+
+def test_rendered_non_skin_colour_is_the_texture_colour(sphere_render, sphere_bundle):
+    """The sphere's blue patch is not skin: rendered (linear EXR and preview) its chromaticity is the texture's
+    (sRGB-decoded, IEC 61966-2-1), as a diffuse surface under the white-balanced D65 light must show."""
+    import av
+    import imageio.v3 as iio
+
+    from skinrender.avatar.bundle import load_bundle
+    from skinrender.colorimetry import decode_srgb
+    from skinrender.io.exr import read_exr
+
+    out, _ = sphere_render
+    aov, _ = read_exr(out / "aovs.exr")
+    patch = (aov["hit"] > 0) & (aov["skin_mask"] < 0.01)
+    assert patch.sum() >= 10
+    tex = iio.imread(load_bundle(sphere_bundle).texture_path)
+    expect = decode_srgb(np.array([30, 60, 200]) / 255.0)
+    assert np.any(np.all(tex == (30, 60, 200), axis=-1))  # the texture's patch colour (tests/helpers.py)
+    chroma = lambda a: a / a.sum(-1, keepdims=True)  # noqa: E731
+    lin = _frames(out, json.loads((out / "sequence.json").read_text()))[0]
+    assert np.abs(np.median(chroma(lin[patch]), axis=0) - chroma(expect)).max() < 0.02
+    with av.open(str(out / "preview.mkv")) as c:
+        prev = next(c.decode(video=0)).to_ndarray(format="rgb48le") / 65535.0
+    assert np.abs(np.median(chroma(decode_srgb(prev[patch])), axis=0) - chroma(expect)).max() < 0.02
 
 
 # --------------------------------------------------------------------------- the outside observer

@@ -24,7 +24,8 @@
 Outputs in ``DIR``: ``frame_NNNNN.exr`` (R, G, B linear sRGB and the ``uv`` AOV) and ``sequence.json``
 (:mod:`skinrender.render.sequence`); ``aovs.exr`` (per pixel centre, through the frame's UVs: ``skin_mask``,
 ``perfusion``, ``melanin``, ``blood``, ``hit``); ``preview.mkv`` (FFV1, 16-bit RGB, lossless): each
-frame tone-mapped ``code = 255 encode_srgb(clip(e * rgb, 0, 1))`` (IEC 61966-2-1) with **one** exposure
+frame tone-mapped ``code = 255 encode_srgb(e * rgb)`` (IEC 61966-2-1), highlights above a knee compressed per pixel
+without changing its hue (:func:`tone_map`), with **one** exposure
 ``e = PREVIEW_WHITE / P99.5(Y)`` for the whole sequence, ``Y`` the Rec. 709 luminance
 ``0.2126 R + 0.7152 G + 0.0722 B`` of frame 0 over pixels that see the avatar; ``avatar_render.json``
 (bundle, camera, light, exposure, timings).
@@ -69,6 +70,8 @@ LIGHT_PRESETS = {
 #: Linear value the preview maps the 99.5th percentile of the avatar's luminance to (before encoding).
 PREVIEW_WHITE = 0.9
 PREVIEW_PERCENTILE = 99.5
+#: Largest channel value (after exposure) above which :func:`tone_map` compresses a pixel as a whole.
+PREVIEW_KNEE = 0.8
 #: Maps a bundle needs for rendering (run ``skinrender avatar-maps`` first).
 REQUIRED_MAPS = ("melanin", "blood", "skin_mask")
 TEMPLATE = "head_template.xml"
@@ -243,10 +246,22 @@ def exposure_for(rgb: np.ndarray, hit: np.ndarray) -> float:
 
 
 def tone_map(rgb: np.ndarray, exposure: float) -> np.ndarray:
-    """Linear sRGB -> sRGB-encoded code values 0..255 (float32): ``255 encode_srgb(clip(e rgb, 0, 1))``."""
+    """Linear sRGB -> sRGB-encoded code values 0..255 (float32), keeping every pixel's hue and saturation.
+
+    ``x = max(e rgb, 0)``; where the largest channel ``m`` of a pixel exceeds :data:`PREVIEW_KNEE` ``k``, the
+    whole pixel is scaled by ``s(m) / m`` with the shoulder ``s(m) = k + (1 - k) (1 - exp(-(m - k) / (1 - k)))``
+    (slope 1 at ``k``, approaching 1), so no channel clips on its own; then ``255 encode_srgb(x)``
+    (IEC 61966-2-1).  Clipping each channel at 1 instead turned the scan's bright, slightly tinted white collar
+    and eye whites saturated yellow-green, the more so where 16-spp noise pushed one channel over.
+    """
     from skinrender.colorimetry import encode_srgb
 
-    return (255.0 * encode_srgb(np.clip(rgb * np.float32(exposure), 0.0, 1.0))).astype(np.float32)
+    x = np.maximum(rgb * np.float32(exposure), 0.0).astype(np.float32)
+    m = x.max(axis=-1, keepdims=True)
+    k = np.float32(PREVIEW_KNEE)
+    shoulder = k + (1 - k) * -np.expm1(-(np.maximum(m, k) - k) / (1 - k))
+    x = np.where(m > k, x * (shoulder / np.maximum(m, 1e-30)), x)
+    return (255.0 * encode_srgb(np.minimum(x, 1.0))).astype(np.float32)
 
 
 def _sample_map(arr: np.ndarray, U: np.ndarray, V: np.ndarray) -> np.ndarray:
@@ -285,8 +300,10 @@ def write_preview(out_dir, sidecar: dict, bundle=None, *, fps: float) -> dict:
             fw.write(tone_map(np.stack([ch["R"], ch["G"], ch["B"]], -1), e))
         fw.finish()
     return {"file": "preview.mkv", "codec": "ffv1", "bits_per_channel": 16, "exposure": e,
-            "tone_map": f"255 * encode_srgb(clip({e:.6g} * rgb_linear, 0, 1)), one exposure for all frames "
-                        f"({PREVIEW_WHITE} / P{PREVIEW_PERCENTILE} of frame 0's luminance on the avatar)"}
+            "tone_map": f"255 * encode_srgb({e:.6g} * rgb_linear), pixels whose largest channel exceeds "
+                        f"{PREVIEW_KNEE} compressed as a whole (hue kept, skinrender.avatar.render.tone_map); one "
+                        f"exposure for all frames ({PREVIEW_WHITE} / P{PREVIEW_PERCENTILE} of frame 0's luminance "
+                        "on the avatar)"}
 
 
 # --------------------------------------------------------------------------- entry point
