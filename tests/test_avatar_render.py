@@ -42,7 +42,7 @@ def sphere_render(sphere_bundle, fast_lut, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("sphere_out") / "seq"
     r = render_avatar(sphere_bundle, out, frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False,
-                      amplitude=0.05)
+                      amplitude=0.05, denoise=False)
     return out, r
 
 
@@ -286,6 +286,39 @@ def test_rendered_non_skin_colour_is_the_texture_colour(sphere_render, sphere_bu
     with av.open(str(out / "preview.mkv")) as c:
         prev = next(c.decode(video=0)).to_ndarray(format="rgb48le") / 65535.0
     assert np.abs(np.median(chroma(decode_srgb(prev[patch])), axis=0) - chroma(expect)).max() < 0.02
+
+
+def test_denoised_preview_keeps_the_pulse(sphere_bundle, fast_lut, tmp_path):
+    """The preview is denoised by default (Intel Open Image Denoise, skinrender.render.denoise): its frames are the
+    secant between the denoised lowest- and highest-pulse frames, and its pulse over the skin stays within 5 % of
+    the undenoised same-seed change."""
+    import av
+
+    from skinrender.avatar.render import render_avatar, tone_map
+    from skinrender.colorimetry import decode_srgb
+    from skinrender.io.exr import read_exr
+
+    out = tmp_path / "seq"
+    r = render_avatar(sphere_bundle, out, frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False,
+                      amplitude=0.05)
+    assert "Open Image Denoise" in r["preview"]["denoised"]
+    side = r["sidecar"]
+    lin = _frames(out, side)
+    p = np.array([f["pulse"] for f in side["frames"]])
+    lo, hi = int(np.argmin(p)), int(np.argmax(p))
+    with av.open(str(out / "preview.mkv")) as c:
+        prev = np.stack([f.to_ndarray(format="rgb48le") for f in c.decode(video=0)]) / 65535.0
+    aov, _ = read_exr(out / "aovs.exr")
+    skin = (aov["hit"] > 0) & (aov["skin_mask"] > 0.99)
+    e = r["preview"]["exposure"]
+    raw_change = (decode_srgb(tone_map(lin[hi], e) / 255.0) - decode_srgb(tone_map(lin[lo], e) / 255.0))[skin, 1]
+    den_change = (decode_srgb(prev[hi]) - decode_srgb(prev[lo]))[skin, 1]
+    assert raw_change.mean() < 0 and abs(den_change.mean() / raw_change.mean() - 1) < 0.05
+    mid = int(np.argsort(p)[len(p) // 2])  # between the ends the preview is the secant of the denoised ends
+    t = (p[mid] - p[lo]) / (p[hi] - p[lo])
+    expect = decode_srgb(prev[lo]) + t * (decode_srgb(prev[hi]) - decode_srgb(prev[lo]))
+    assert np.abs(decode_srgb(prev[mid]) - expect)[skin].max() < 2e-3
+    assert np.std(prev[0][skin, 1]) < np.std((tone_map(lin[0], e) / 255.0)[skin, 1])  # less noise on the skin
 
 
 # --------------------------------------------------------------------------- the outside observer

@@ -166,7 +166,7 @@ def rendered_avatar_weight_check(bundle_path, *, resolution=(128, 128), spp: int
         seq = Path(d) / "seq"
         r = render_avatar(bundle_path, seq, frames=2, fps=1.0, spp=spp, resolution=resolution, seed=seed,
                           mode="exact", camera=camera, light=light, variant=variant, progress=False, preview=True,
-                          pulse=pulse)
+                          denoise=False, pulse=pulse)
         frames = [read_exr(seq / f["file"])[0] for f in r["sidecar"]["frames"]]
         aov, _ = read_exr(seq / "aovs.exr")
     i0, i1 = (np.stack([f["R"], f["G"], f["B"]], -1).astype(np.float64) for f in frames)

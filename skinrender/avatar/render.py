@@ -27,7 +27,8 @@ Outputs in ``DIR``: ``frame_NNNNN.exr`` (R, G, B linear sRGB and the ``uv`` AOV)
 frame tone-mapped ``code = 255 encode_srgb(e * rgb)`` (IEC 61966-2-1), highlights above a knee compressed per pixel
 without changing its hue (:func:`tone_map`), with **one** exposure
 ``e = PREVIEW_WHITE / P99.5(Y)`` for the whole sequence, ``Y`` the Rec. 709 luminance
-``0.2126 R + 0.7152 G + 0.0722 B`` of frame 0 over pixels that see the avatar; ``avatar_render.json``
+``0.2126 R + 0.7152 G + 0.0722 B`` of frame 0 over pixels that see the avatar, and by default denoised
+(:mod:`skinrender.render.denoise`; the EXR frames never are); ``avatar_render.json``
 (bundle, camera, light, exposure, timings).
 
 A bundle that fails validation or lacks the melanin, blood or skin-mask map is refused before anything
@@ -274,15 +275,35 @@ def _sample_map(arr: np.ndarray, U: np.ndarray, V: np.ndarray) -> np.ndarray:
                            np.mod(V * h, h) - 0.5).astype(np.float32)
 
 
-def write_preview(out_dir, sidecar: dict, bundle=None, *, fps: float) -> dict:
-    """Write ``preview.mkv`` (and ``aovs.exr`` when ``bundle`` is given) for a finished sequence."""
+def _preview_frames(out_dir: Path, sidecar: dict, aux: tuple | None):
+    """A function ``n -> linear frame n`` for the preview: the EXR frame, or with ``aux`` (albedo, normal) the
+    denoised one (:mod:`skinrender.render.denoise`: the two-call secant on the fast path, each frame otherwise)."""
+    from skinrender.io.exr import read_exr
+    from skinrender.render.denoise import denoise_frame, denoise_sequence
+
+    def frame(n):
+        ch, _ = read_exr(out_dir / sidecar["frames"][n]["file"])
+        return np.stack([ch["R"], ch["G"], ch["B"]], -1)
+
+    if aux is None:
+        return frame
+    if sidecar["parameters"]["mode"] == "fast":
+        return denoise_sequence(frame, [f["pulse"] for f in sidecar["frames"]], *aux)
+    return lambda n: denoise_frame(frame(n), *aux)
+
+
+def write_preview(out_dir, sidecar: dict, bundle=None, *, fps: float, aux: tuple | None = None) -> dict:
+    """Write ``preview.mkv`` (and ``aovs.exr`` when ``bundle`` is given) for a finished sequence; with ``aux``
+    (albedo, normal) the preview's frames are denoised (:func:`_preview_frames`)."""
     from skinrender.io.media import FrameWriter
     from skinrender.io.exr import read_exr, write_exr
+    from skinrender.render.denoise import DENOISER
 
     out_dir = Path(out_dir)
     first, _ = read_exr(out_dir / sidecar["frames"][0]["file"])
     hit = (first["uv.U"] != 0) | (first["uv.V"] != 0) if "uv.U" in first else np.ones(first["R"].shape, bool)
-    rgb0 = np.stack([first["R"], first["G"], first["B"]], -1)
+    frame_at = _preview_frames(out_dir, sidecar, aux)
+    rgb0 = frame_at(0)
     e = exposure_for(rgb0, hit)
     if bundle is not None and "uv.U" in first:
         aov = {"hit": hit.astype(np.float32)}
@@ -295,11 +316,13 @@ def write_preview(out_dir, sidecar: dict, bundle=None, *, fps: float) -> dict:
         write_exr(out_dir / "aovs.exr", aov, {"quantity": "bundle maps at the pixel centres (frame 0's uv AOV)"})
     h, w = rgb0.shape[:2]
     with FrameWriter(out_dir / "preview.mkv", fps=fps, width=w, height=h) as fw:
-        for fr in sidecar["frames"]:
-            ch, _ = read_exr(out_dir / fr["file"])
-            fw.write(tone_map(np.stack([ch["R"], ch["G"], ch["B"]], -1), e))
+        for n in range(len(sidecar["frames"])):
+            fw.write(tone_map(frame_at(n), e))
         fw.finish()
-    return {"file": "preview.mkv", "codec": "ffv1", "bits_per_channel": 16, "exposure": e,
+    denoised = None if aux is None else (DENOISER + ("; fast path: the secant between the denoised frames at the "
+                                                     "lowest and highest pulse" if sidecar["parameters"]["mode"]
+                                                     == "fast" else "; every frame"))
+    return {"file": "preview.mkv", "codec": "ffv1", "bits_per_channel": 16, "exposure": e, "denoised": denoised,
             "tone_map": f"255 * encode_srgb({e:.6g} * rgb_linear), pixels whose largest channel exceeds "
                         f"{PREVIEW_KNEE} compressed as a whole (hue kept, skinrender.avatar.render.tone_map); one "
                         f"exposure for all frames ({PREVIEW_WHITE} / P{PREVIEW_PERCENTILE} of frame 0's luminance "
@@ -312,11 +335,12 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
                   waveform: str = "data", spp: int = 64, resolution=(256, 256), seed: int = 0,
                   amplitude: float | None = None, mode: str = "fast", camera="front", light: str = "studio",
                   variant: str | None = None, overwrite: bool = False, progress: bool = True,
-                  preview: bool = True, pulse=None) -> dict:
+                  preview: bool = True, denoise: bool = True, pulse=None) -> dict:
     """Render a bundle (module docstring) into ``out_dir``; returns the ``avatar_render.json`` record
     (with the sequence sidecar under ``"sequence"`` and ``seconds_setup/render/writing``).
 
     ``pulse``: a ready :class:`skinrender.physio.pulse.Pulse` (else ``make_pulse(waveform, t, bpm)``).
+    ``denoise``: the preview's frames are denoised (:mod:`skinrender.render.denoise`); the EXR frames never are.
     """
     from skinrender.physio.pulse import check_frame_count, check_sampling, make_pulse
     from skinrender.checks import positive_float, positive_int
@@ -345,7 +369,7 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
     check_sequence_size(w, h, spp, 1 if mode == "fast" else 0)        # all checked before the mesh is written
     settings = {"camera": camera, "light": light, "spp": spp, "resolution": (w, h), "amplitude": amplitude,
                 "seed": seed, "mode": mode, "variant": variant, "overwrite": overwrite, "progress": progress,
-                "preview": preview, "fps": fps, "waveform": waveform}
+                "preview": preview, "denoise": denoise, "fps": fps, "waveform": waveform}
     with sequence_output(out_dir, overwrite, len(np.ravel(pulse.t_s)), inputs=[bundle.path]):
         if overwrite:                      # the folder is skinrender's sequence (checked): drop the old extras
             for name in ("preview.mkv", "aovs.exr", "avatar_render.json"):
@@ -354,7 +378,7 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
 
 
 def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, spp, resolution, amplitude, seed,
-                   mode, variant, overwrite, progress, preview, fps, waveform) -> dict:
+                   mode, variant, overwrite, progress, preview, denoise, fps, waveform) -> dict:
     """:func:`render_avatar` once everything is checked and its folder locked: the mesh, the sequence, the
     preview and ``avatar_render.json``, each listed in the folder's manifest."""
     from skinrender.io.atomic import write_json_atomic
@@ -394,7 +418,13 @@ def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, sp
         record["warning"] = (f"the maps were fitted with LUT {info['maps_lut_hash']} but rendered with {lut_hash}: "
                              "colours differ from the texture; refit with `skinrender avatar-maps --overwrite`")
     if preview:
-        record["preview"] = write_preview(out_dir, sidecar, bundle, fps=fps)
+        aux = None
+        if denoise:
+            from skinrender.render.denoise import render_scene_auxiliary
+
+            aux = render_scene_auxiliary(scenes_dir() / TEMPLATE, spp=spp, seed=seed, variant=variant,
+                                         overrides=overrides)
+        record["preview"] = write_preview(out_dir, sidecar, bundle, fps=fps, aux=aux)
     t_write = time.perf_counter() - t2
     record.update({"seconds_setup": round(t_setup, 3), "seconds_render": round(t_render, 3),
                    "seconds_writing_frames": round(t_frames, 3), "seconds_writing_preview": round(t_write, 3)})

@@ -94,7 +94,7 @@ def cmd_render_avatar(args) -> int:
                       waveform=args.waveform, spp=args.spp, resolution=args.resolution, seed=args.seed,
                       amplitude=args.amplitude, mode=args.mode, camera=args.camera, light=args.light,
                       variant=args.variant, overwrite=args.overwrite, progress=args.progress,
-                      preview=not args.no_preview)
+                      preview=not args.no_preview, denoise=not args.no_denoise)
     print(f"{r['n_frames']} frames ({r['mode']}, {r['spp']} spp, {r['resolution'][0]}x{r['resolution'][1]}, camera "
           f"{args.camera}, light {args.light}) in {args.output}" + (", preview.mkv" if not args.no_preview else "") +
           f"; set-up {r['seconds_setup']:.1f} s, rendering {r['seconds_render']:.1f} s, "
@@ -197,6 +197,8 @@ def _add_render_avatar(subparsers) -> None:
                    help=f"camera preset ({', '.join(CAMERA_PRESETS)}; default front) or a camera JSON file")
     p.add_argument("--light", default="studio", choices=sorted(LIGHT_PRESETS), help="light preset (default studio)")
     p.add_argument("--no-preview", action="store_true", help="do not write preview.mkv")
+    p.add_argument("--no-denoise", action="store_true",
+                   help="do not denoise the preview (Intel Open Image Denoise; the EXR frames are never denoised)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.set_defaults(func=cmd_render_avatar)
 
