@@ -182,6 +182,26 @@ def test_truncated_video_input(work):
     attack(["animate", "cut.mkv", "-o", "out.mkv", "--mask", "uniform"], work, match="frames")
 
 
+def test_video_without_a_face_and_bad_track_option(work):
+    """A video in which no frame has a face: one line naming what to do, nothing written; a bad --track value."""
+    r = run_cli(["animate", "photo.png", "-o", "noface.mkv", "--mask", "uniform", "--duration", "1", "--fps", "30"],
+                work)
+    assert r.returncode == 0, r.stderr
+    line = attack(["animate", "noface.mkv", "-o", "out.mkv"], work, match="no face found in any of the 30 frames")
+    assert "--track off" in line and "--mask uniform" in line
+    attack(["animate", "noface.mkv", "-o", "out.mkv", "--track", "sideways"], work, match="--track")
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--panel", "--true-bpm", "nan"], "--true-bpm"),
+    (["--panel", "--true-bpm", "-5"], "--true-bpm"),
+    (["--true-bpm", "72"], "--panel"),
+    (["--panel", "--model", "PhysNet.rlap"], "--panel"),
+])
+def test_observe_panel_refuses_bad_options(work, args, match):
+    attack(["observe", "missing.mkv"] + args, work, match=match)
+
+
 @pytest.mark.parametrize("args, match", [
     (["--amplitude", "1e9"], "--amplitude"),
     (["--param", "melanin_1=nan"], "melanin_1"),

@@ -293,7 +293,8 @@ def track_video(frames, fps: float, *, progress: bool = False) -> tuple[FaceTrac
     from tqdm import tqdm
 
     tracker = FaceTracker(fps=float(fps))
-    for frame in tqdm(frames, desc="track face", unit="frame", disable=not progress, leave=False):
+    # with progress: a bar on a terminal only (disable=None), so a log or a pipe gets no bar lines before an error
+    for frame in tqdm(frames, desc="track face", unit="frame", disable=None if progress else True, leave=False):
         tracker.step(frame)
     return finish_track(tracker), getattr(tracker, "reference_image", None)
 
