@@ -64,6 +64,12 @@ def _print_amplitude(a: dict) -> None:
               f"(gamma {a['gamma']:.3g}; the paper's 0.15 is --gamma 0.15)")
 
 
+def _print_observer(clip: str, r: dict) -> None:
+    """One line on what the outside observer found in ``clip``."""
+    hr = r["heart_rate_bpm"]
+    print(f"  observer ({r['model']}) on {clip}: {hr if hr is None else round(hr, 1)} BPM, SQI {r['sqi']:.2f}")
+
+
 def demo_avatar(folder, *, clip: dict = DEMO_AVATAR_CLIP, lut=None, progress: bool = True,
                 observe: bool = True) -> dict:
     """The main job on the shipped scan, into ``folder``: bundle, maps (fitted with ``lut``, default the cached
@@ -87,9 +93,8 @@ def demo_avatar(folder, *, clip: dict = DEMO_AVATAR_CLIP, lut=None, progress: bo
     if observe:
         from skinrender.analysis.observer import observe_video
 
-        r = out["observer"] = observe_video(folder / "sequence" / "preview.mkv")
-        hr = r["heart_rate_bpm"]
-        print(f"  observer ({r['model']}) on the avatar: {hr if hr is None else round(hr, 1)} BPM, SQI {r['sqi']:.2f}")
+        out["observer"] = observe_video(folder / "sequence" / "preview.mkv")
+        _print_observer("the avatar", out["observer"])
     return out
 
 
@@ -139,12 +144,9 @@ def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = Tr
         if observe:
             from skinrender.analysis.observer import observe_video
 
-            obs = {c: observe_video(tmp / f"{c}.mkv") for c in ("original", "proposed")}
-            (tmp / "observer.json").write_text(json.dumps(obs, indent=2, default=json_default) + "\n")
-            summary["observer"] = obs
-            for c, r in obs.items():
-                hr = r["heart_rate_bpm"]
-                print(f"  observer ({r['model']}) on {c}: {hr if hr is None else round(hr, 1)} BPM, SQI {r['sqi']:.2f}")
+            summary["observer"] = {c: observe_video(tmp / f"{c}.mkv") for c in ("original", "proposed")}
+            for c, r in summary["observer"].items():
+                _print_observer(c, r)
         if render:
             from skinrender.render.job import render_chart_demo
 
@@ -153,8 +155,8 @@ def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = Tr
             summary["avatar"] = demo_avatar(tmp / "avatar", progress=progress, observe=observe)
             if observe:
                 summary["observer"]["avatar"] = summary["avatar"]["observer"]
-                (tmp / "observer.json").write_text(json.dumps(summary["observer"], indent=2, default=json_default)
-                                                   + "\n")
+        if observe:
+            (tmp / "observer.json").write_text(json.dumps(summary["observer"], indent=2, default=json_default) + "\n")
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
     print(f"demo written to {out_dir}")
     return summary

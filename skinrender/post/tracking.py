@@ -313,7 +313,7 @@ def finish_track(tracker: FaceTracker) -> FaceTrack:
         idx = np.nonzero(detected)[0]
         raw = np.array([recs[i][0] for i in idx])
         raw[:, 1] = np.unwrap(raw[:, 1])
-        held = np.array([raw[np.argmin(np.abs(idx - i))] for i in range(n)])  # no-face frames hold the nearest
+        held = raw[_nearest_index(idx, n)]  # frames without a face hold the nearest detected frame's parameters
         params = gaussian_filter1d(held, SMOOTH_S * tracker.fps, axis=0, mode="nearest")
     turn_cos = np.array([r[4] for r in recs], np.float64)
     quality = np.where(detected, _turn_weight(turn_cos) * _misfit_weight(residual), 0.0)
@@ -321,6 +321,14 @@ def finish_track(tracker: FaceTracker) -> FaceTrack:
     visibility = np.where(detected, np.clip(quality, 0.0, 1.0) * _fade(detected, FADE_S * tracker.fps), 0.0)
     return FaceTrack(tracker.reference_frame, centre, params, visibility, detected, [r[1] for r in recs],
                      [r[2] for r in recs], residual, turn_cos, tracker.fps)
+
+
+def _nearest_index(idx: np.ndarray, n: int) -> np.ndarray:
+    """For every frame 0..n-1, the position in the sorted ``idx`` of the nearest entry (the earlier one on a tie)."""
+    frames = np.arange(n)
+    right = np.clip(np.searchsorted(idx, frames), 0, len(idx) - 1)
+    left = np.clip(right - 1, 0, len(idx) - 1)
+    return np.where(np.abs(idx[left] - frames) <= np.abs(idx[right] - frames), left, right)
 
 
 def _turn_weight(turn_cos: np.ndarray) -> np.ndarray:
