@@ -2,12 +2,18 @@
 
 Chromophore maps and the perfusion map are cached: they are made once (``avatar_maps`` at 1/4 of the
 texture, ``bake_perfusion``) in the cache folder and reused on later runs; their one-off cost is printed
-separately.  The timed run is ``skinrender.avatar.render.render_avatar`` in fast mode:
+separately.  The timed runs are ``skinrender.avatar.render.render_avatar``:
 
 * set-up: bundle validation and loading, mesh -> PLY, camera and light parameters, pulse;
-* rendering: scene load, the primal and the forward derivative (up to the first frame on disk);
-* writing: frame synthesis + 300 multichannel EXR frames + sequence.json, then the preview (tone map +
-  FFV1 16-bit video + the AOV file).
+* rendering alone: what the main thread spends making frames: scene load, AOVs, the denoiser's albedo and
+  normal images, the primal and the forward derivative, then every frame's synthesis (fast path) or render
+  (a moving head);
+* end to end: the whole ``render_avatar`` call, with the EXR frames, the denoised preview (tone map + FFV1
+  16-bit) and the AOV file written on background threads alongside (:mod:`skinrender.io.writer`).
+
+Four runs in one process, so their ratios compare on this shared machine: the still head as the demo and
+``render-avatar`` render it; without the preview; with ZIP-compressed EXR frames; and a turning head
+(``--motion turn``, every frame rendered) at a smaller size.
 
     python benchmarks/bench_avatar.py [--bundle B.json] [--frames 300] [--resolution 512x512] [--spp 64]
 
@@ -56,16 +62,44 @@ def prepare_bundle() -> tuple[Path, dict]:
     return b, cost
 
 
+def timed_render(bundle, frames: int, res, spp: int, **kw) -> dict:
+    """One render_avatar run in a temporary folder: its record, with ``rendering`` = everything but writing (the
+    set-up, then what the main thread spent before and in the frame loop: scene load, AOVs, denoiser images,
+    anchors or renders, synthesis) and ``total`` the wall time."""
+    from skinrender.avatar.render import render_avatar
+
+    with tempfile.TemporaryDirectory(prefix="bench_avatar_") as tmp:
+        t0 = time.perf_counter()
+        r = render_avatar(bundle, Path(tmp) / "seq", frames=frames, fps=30.0, bpm=72.0, spp=spp, resolution=res,
+                          progress=False, **kw)
+        r["total"] = time.perf_counter() - t0
+    timing = r["sidecar"]["timing"]
+    r["rendering"] = r["seconds_setup"] + timing["seconds_before_frames"] + timing["seconds_frame_compute"]
+    return r
+
+
+def report(label: str, r: dict) -> None:
+    t = r["sidecar"]["timing"]
+    print(f"{label}: {r['n_frames']} frames {r['resolution'][0]}x{r['resolution'][1]}, {r['spp']} spp, {r['mode']}, "
+          f"EXR {r['exr_compression']}, preview {'yes' if r.get('preview') else 'no'}")
+    print(f"  set-up {r['seconds_setup']:6.2f} s   rendering alone {r['rendering']:6.2f} s (set-up included)   loop "
+          f"{t['seconds_frame_loop']:6.2f} s (main thread {t['seconds_frame_compute']:.2f} s)   end to end "
+          f"{r['total']:6.2f} s")
+    print(f"  end to end / rendering alone = {r['total'] / r['rendering']:.2f}x   "
+          f"({1000 * r['total'] / r['n_frames']:.1f} ms/frame)")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bundle", default=None)
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--resolution", default="512x512")
     ap.add_argument("--spp", type=int, default=64)
-    ap.add_argument("--mode", default="fast", choices=["fast", "exact"])
+    ap.add_argument("--moving-frames", type=int, default=60)
+    ap.add_argument("--moving-resolution", default="256x256")
+    ap.add_argument("--moving-spp", type=int, default=16)
     args = ap.parse_args(argv)
 
-    from skinrender.avatar.render import render_avatar
     from skinrender.render.scene import parse_resolution
 
     if args.bundle:
@@ -75,19 +109,15 @@ def main(argv=None) -> int:
     for k, v in cost.items():
         print(f"one-off (now cached) {k}: {v:.1f} s")
     res = parse_resolution(args.resolution)
-    with tempfile.TemporaryDirectory(prefix="bench_avatar_") as tmp:
-        t0 = time.perf_counter()
-        r = render_avatar(bundle, Path(tmp) / "seq", frames=args.frames, fps=30.0, bpm=72.0, spp=args.spp,
-                          resolution=res, mode=args.mode, progress=False)
-        total = time.perf_counter() - t0
-    setup, render = r["seconds_setup"], r["seconds_render"]
-    writing = r["seconds_writing_frames"] + r["seconds_writing_preview"]
-    print(f"{args.frames} frames {res[0]}x{res[1]}, {args.spp} spp, {args.mode} mode, {r['sidecar']['parameters']['variant']}")
-    print(f"  set-up     {setup:8.2f} s")
-    print(f"  rendering  {render:8.2f} s  (scene load + primal + forward derivative)")
-    print(f"  writing    {writing:8.2f} s  (frames + EXR {r['seconds_writing_frames']:.2f} s, "
-          f"preview {r['seconds_writing_preview']:.2f} s)")
-    print(f"  total      {total:8.2f} s  = {1000 * total / args.frames:.1f} ms/frame")
+    import drjit  # noqa: F401  (warm the imports so the first run is not charged for them)
+
+    timed_render(bundle, 2, (64, 64), 4)                          # kernels compiled and cached once
+    report("still head, fast path", timed_render(bundle, args.frames, res, args.spp))
+    report("still head, fast path, EXR only", timed_render(bundle, args.frames, res, args.spp, preview=False))
+    report("still head, fast path, ZIP EXR", timed_render(bundle, args.frames, res, args.spp, compression="zip"))
+    report("turning head, every frame rendered",
+           timed_render(bundle, args.moving_frames, parse_resolution(args.moving_resolution), args.moving_spp,
+                        motion="turn"))
     return 0
 
 

@@ -88,7 +88,7 @@ def demo_avatar(folder, *, clip: dict = DEMO_AVATAR_CLIP, lut=None, progress: bo
     print(f"  {folder.name}/scan/: the shipped scan, its bundle, maps and perfusion written")
     rec = render_avatar(bundle, folder / "sequence", bpm=DEMO_BPM, progress=progress, **clip)
     out = {"bundle": f"{folder.name}/scan/{bundle.name}", "sequence": f"{folder.name}/sequence",
-           "frames": rec["n_frames"], "seconds_render": rec["seconds_render"]}
+           "frames": rec["n_frames"], "seconds_total": rec["seconds_total"]}
     print(f"  {folder.name}/sequence/ rendered: {rec['n_frames']} EXR frames, sequence.json, preview.mkv")
     if observe:
         from skinrender.analysis.observer import observe_video

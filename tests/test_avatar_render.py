@@ -142,7 +142,7 @@ def test_render_avatar_writes_sequence_preview_and_aovs(sphere_render):
     rec = json.loads((out / "avatar_render.json").read_text())
     assert rec["light"] == "studio" and rec["camera"]["preset"] == "front"
     assert rec["perfusion"].startswith("baseline")
-    for k in ("seconds_setup", "seconds_render", "seconds_writing_frames", "seconds_writing_preview"):
+    for k in ("seconds_setup", "seconds_to_first_frame", "seconds_frames", "seconds_total"):
         assert rec[k] >= 0
     with av.open(str(out / "preview.mkv")) as c:
         s = c.streams.video[0]
@@ -321,6 +321,34 @@ def test_denoised_preview_keeps_the_pulse(sphere_bundle, fast_lut, tmp_path):
     assert np.std(prev[0][skin, 1]) < np.std((tone_map(lin[0], e) / 255.0)[skin, 1])  # less noise on the skin
 
 
+def test_denoised_exr_frames_on_request_keep_the_pulse(sphere_bundle, fast_lut, tmp_path):
+    """--denoise-frames: the EXR frames' colour is the denoiser's (header and sidecar say so), the same frames
+    the preview shows, and the pulse over the skin stays within 5 % of the undenoised same-seed change."""
+    import av
+
+    from skinrender.avatar.render import render_avatar, tone_map
+    from skinrender.io.exr import read_exr
+
+    kw = dict(frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False, amplitude=0.05)
+    raw = render_avatar(sphere_bundle, tmp_path / "raw", **kw)
+    den = render_avatar(sphere_bundle, tmp_path / "den", denoise_frames=True, **kw)
+    assert "Open Image Denoise" in den["exr_denoised"] and den["sidecar"]["parameters"]["denoised"]
+    assert read_exr(tmp_path / "den" / "frame_00000.exr")[1]["denoised"] == 1
+    assert read_exr(tmp_path / "raw" / "frame_00000.exr")[1]["denoised"] == 0
+    lin_raw, lin_den = _frames(tmp_path / "raw", raw["sidecar"]), _frames(tmp_path / "den", den["sidecar"])
+    with av.open(str(tmp_path / "den" / "preview.mkv")) as c:
+        prev = np.stack([f.to_ndarray(format="rgb48le") for f in c.decode(video=0)]).astype(np.float64)
+    e = den["preview"]["exposure"]
+    assert np.abs(prev - np.stack([tone_map(f, e) for f in lin_den]) * 257.0).max() <= 0.51
+    aov, _ = read_exr(tmp_path / "den" / "aovs.exr")
+    skin = (aov["hit"] > 0) & (aov["skin_mask"] > 0.99)
+    p = np.array([f["pulse"] for f in den["sidecar"]["frames"]])
+    lo, hi = int(np.argmin(p)), int(np.argmax(p))
+    change = lambda lin: (lin[hi] - lin[lo])[skin, 1].mean()  # noqa: E731
+    assert change(lin_raw) < 0 and abs(change(lin_den) / change(lin_raw) - 1) < 0.05
+    assert np.std(lin_den[0][skin, 1]) < np.std(lin_raw[0][skin, 1])        # the noise went down
+
+
 # --------------------------------------------------------------------------- the outside observer
 
 #: 10 s at 30 fps, 256 x 256 pixels, 16 spp (fast mode: one primal and one derivative per clip).
@@ -359,3 +387,25 @@ def test_observer_finds_no_pulse_without_blood_flow(observer_clips):
 
     r = observe_video(observer_clips[(90, 0.0)])
     assert r["sqi"] < LOW_SQI, r
+
+
+#: The moving-head clip: 10 s at 30 fps, 128 x 128 pixels, 8 spp, every frame rendered (the head turns).
+MOVING_CLIP = {"frames": 300, "fps": 30.0, "spp": 8, "resolution": (128, 128), "motion": "turn"}
+#: Two independent observers: a network trained on real people and the classical POS (Wang et al. 2017).
+MOVING_OBSERVERS = ("FacePhys.rlap", "POS")
+
+
+@pytest.mark.slow
+def test_observers_find_the_rate_on_a_turning_head(observer_clips, james_bundle, tmp_path):
+    """A head turning +-15 degrees (the `turn` preset) at a rate drawn from a seeded generator: both observers
+    find it within 2 BPM on the lossless preview (skinrender.analysis.panel)."""
+    from skinrender.analysis.panel import observe_panel_video
+    from skinrender.avatar.render import render_avatar
+    from tests.helpers import seeded_rates
+
+    bpm, = seeded_rates(12, 1)
+    r = render_avatar(james_bundle, tmp_path / "turn", bpm=bpm, progress=False, **MOVING_CLIP)
+    assert r["mode"] == "exact" and r["motion"]["motion"] == "turn"
+    v = observe_panel_video(tmp_path / "turn" / "preview.mkv", models=MOVING_OBSERVERS, true_bpm=bpm)
+    assert v["verdict"]["agree"] == len(MOVING_OBSERVERS), v
+    assert all(o["sqi"] > LOW_SQI for o in v["observers"]), v

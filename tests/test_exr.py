@@ -53,3 +53,17 @@ def test_missing_and_damaged_files(tmp_path):
     bad.write_bytes(b"not an exr")
     with pytest.raises(SkinrenderError, match="damaged"):
         read_exr(bad)
+
+
+def test_every_offered_compression_is_lossless(tmp_path):
+    """skinrender.io.exr.COMPRESSIONS: the lossless OpenEXR 2 methods; float32 noise comes back bit-exact."""
+    from skinrender.io.exr import COMPRESSIONS, check_compression, read_exr, write_exr
+
+    rng = np.random.default_rng(11)
+    ch = {"R": rng.random((17, 23), np.float32), "uv.U": rng.standard_normal((17, 23)).astype(np.float32)}
+    for c in COMPRESSIONS:
+        write_exr(tmp_path / f"{c}.exr", ch, {"frame_index": 3}, compression=c)
+        back, attrs = read_exr(tmp_path / f"{c}.exr")
+        assert attrs["frame_index"] == 3 and all(np.array_equal(back[k], ch[k]) for k in ch), c
+    with pytest.raises(SkinrenderError, match="choose one of none"):
+        check_compression("dwaa")

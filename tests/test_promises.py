@@ -315,6 +315,18 @@ def test_render_avatar_bad_rate_leaves_nothing(work):
            match="--bpm")
 
 
+@pytest.mark.parametrize("args, match", [
+    (["--motion", "spin"], "neither a preset"),
+    (["--motion", "bad.csv"], "unknown column"),
+    (["--motion", "turn", "--fast"], "fast path"),
+    (["--exr-compression", "dwaa"], "invalid choice"),
+])
+def test_render_avatar_bad_motion_or_compression_leaves_nothing(work, args, match):
+    b = make_sphere_bundle(work / "scan")
+    (work / "bad.csv").write_text("yaw_deg,spin\n1,2\n1,2\n")
+    attack(["render-avatar", str(b.relative_to(work)), "-o", "seq", "--frames", "2", *args], work, match=match)
+
+
 # --------------------------------------------------------------------------- Ctrl-C
 
 def _interrupt(args: list[str], cwd: Path, after_s: float, until=None) -> subprocess.CompletedProcess:

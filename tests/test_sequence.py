@@ -102,6 +102,7 @@ class Stop(KeyboardInterrupt):
 
 def test_resume_after_interrupt(mi, tmp_path):
     from skinrender.io.outputs import MANIFEST, manifest_files
+    from skinrender.io.writer import DEFAULT_DEPTH
     from skinrender.render.sequence import render_sequence
 
     pulse, out, n, k = sine(8), tmp_path / "seq", 8, 3
@@ -115,14 +116,18 @@ def test_resume_after_interrupt(mi, tmp_path):
                         on_frame=interrupt)
     side = json.loads((out / "sequence.json").read_text())
     assert [f["complete"] for f in side["frames"]] == [i <= k for i in range(n)] and not side["complete"]
-    assert sorted(p.name for p in out.glob("frame_*.exr")) == [f"frame_{i:05d}.exr" for i in range(k + 1)]
-    (out / ".frame_00004.part-deadbeef.exr").write_bytes(b"half a frame from a crash")
+    # the writer threads may have finished a frame or two beyond the last recorded one (skinrender.io.writer):
+    # whole files under their final names, recognised on resume by their header
+    on_disk = sorted(p.name for p in out.glob("frame_*.exr"))
+    j = len(on_disk) - 1
+    assert k <= j < k + 1 + DEFAULT_DEPTH and on_disk == [f"frame_{i:05d}.exr" for i in range(j + 1)]
+    (out / f".frame_{j + 1:05d}.part-deadbeef.exr").write_bytes(b"half a frame from a crash")
     mtimes = {p.name: p.stat().st_mtime_ns for p in out.glob("frame_*.exr")}
 
     rendered = []
     render_sequence(diffuse_scene(mi), out, pulse, spp=4, seed=1, mode="exact", keys=DRIVE, progress=False,
                     on_frame=rendered.append)
-    assert rendered == list(range(k + 1, n))  # completed frames were not rendered again
+    assert rendered == list(range(j + 1, n))  # frames on disk were not rendered again
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("frame_*.exr") if p.name in mtimes} == mtimes
     assert not list(out.glob(".*part*")) and json.loads((out / "sequence.json").read_text())["complete"]
 

@@ -21,15 +21,20 @@
   A source of side ``2 h`` at distance ``d`` facing the face gives irradiance ``E ~ L (2 h)^2 / d^2``
   (small-source approximation), so its radiance scale is ``L = E d^2 / (4 h^2)`` for the preset's ``E``.
 
-Outputs in ``DIR``: ``frame_NNNNN.exr`` (R, G, B linear sRGB and the ``uv`` AOV) and ``sequence.json``
-(:mod:`skinrender.render.sequence`); ``aovs.exr`` (per pixel centre, through the frame's UVs: ``skin_mask``,
-``perfusion``, ``melanin``, ``blood``, ``hit``); ``preview.mkv`` (FFV1, 16-bit RGB, lossless): each
-frame tone-mapped ``code = 255 encode_srgb(e * rgb)`` (IEC 61966-2-1), highlights above a knee compressed per pixel
-without changing its hue (:func:`tone_map`), with **one** exposure
-``e = PREVIEW_WHITE / P99.5(Y)`` for the whole sequence, ``Y`` the Rec. 709 luminance
-``0.2126 R + 0.7152 G + 0.0722 B`` of frame 0 over pixels that see the avatar, and by default denoised
-(:mod:`skinrender.render.denoise`; the EXR frames never are); ``avatar_render.json``
-(bundle, camera, light, exposure, timings).
+Outputs in ``DIR``: ``frame_NNNNN.exr`` (R, G, B linear sRGB and the ``uv`` AOV; with ``denoise_frames`` the
+colour is denoised and the header's ``denoised`` says so; a moving head's pose in each header) and
+``sequence.json`` (:mod:`skinrender.render.sequence`); ``aovs.exr`` (per pixel centre, through frame 0's UVs:
+``skin_mask``, ``perfusion``, ``melanin``, ``blood``, ``hit``); ``preview.mkv`` (FFV1, 16-bit RGB, lossless),
+written while the frames render (:class:`PreviewSink`): each frame tone-mapped
+``code = 255 encode_srgb(e * rgb)`` (IEC 61966-2-1), highlights above a knee compressed per pixel without changing
+its hue (:func:`tone_map`), with **one** exposure ``e = PREVIEW_WHITE / P99.5(Y)`` for the whole sequence, ``Y`` the
+Rec. 709 luminance ``0.2126 R + 0.7152 G + 0.0722 B`` of frame 0 over pixels that see the avatar, and by default
+denoised (:mod:`skinrender.render.denoise`); ``avatar_render.json`` (bundle, camera, light, motion, exposure,
+timings).
+
+**Head motion** (``motion``, :mod:`skinrender.avatar.motion`): the mesh turns and moves about its bounding-box
+centre under the fixed camera and lights; a moving head cannot use the fast path's one linearised pose, so every
+frame is rendered, with its own AOVs and denoiser images.
 
 A bundle that fails validation or lacks the melanin, blood or skin-mask map is refused before anything
 is written.
@@ -51,7 +56,7 @@ from skinrender.errors import SkinrenderError
 
 __all__ = ["CAMERA_PRESETS", "LIGHT_PRESETS", "CAMERA_FILL", "PREVIEW_WHITE", "PREVIEW_PERCENTILE",
            "REQUIRED_MAPS", "face_centre", "camera_view", "light_parameters", "avatar_overrides",
-           "render_avatar", "write_preview", "tone_map", "exposure_for"]
+           "render_avatar", "write_aovs", "PreviewSink", "tone_map", "exposure_for"]
 
 #: Camera presets: yaw (degrees about +Y, camera towards +X for positive yaw) and pitch (up) around the face.
 CAMERA_PRESETS = {"front": (0.0, 0.0), "three-quarter": (45.0, 0.0), "profile": (90.0, 0.0)}
@@ -257,12 +262,15 @@ def tone_map(rgb: np.ndarray, exposure: float) -> np.ndarray:
     """
     from skinrender.colorimetry import encode_srgb
 
-    x = np.maximum(rgb * np.float32(exposure), 0.0).astype(np.float32)
-    m = x.max(axis=-1, keepdims=True)
+    x = np.asarray(rgb, np.float32) * np.float32(exposure)
+    np.maximum(x, 0.0, out=x)
+    m = x.max(axis=-1)
     k = np.float32(PREVIEW_KNEE)
-    shoulder = k + (1 - k) * -np.expm1(-(np.maximum(m, k) - k) / (1 - k))
-    x = np.where(m > k, x * (shoulder / np.maximum(m, 1e-30)), x)
-    return (255.0 * encode_srgb(np.minimum(x, 1.0))).astype(np.float32)
+    over = m > k                                 # the shoulder only where it applies (few pixels: frame speed)
+    if over.any():
+        mo = m[over][:, None]
+        x[over] *= (k + (1 - k) * -np.expm1(-(mo - k) / (1 - k))) / mo
+    return encode_srgb(x) * np.float32(255.0)
 
 
 def _sample_map(arr: np.ndarray, U: np.ndarray, V: np.ndarray) -> np.ndarray:
@@ -275,82 +283,122 @@ def _sample_map(arr: np.ndarray, U: np.ndarray, V: np.ndarray) -> np.ndarray:
                            np.mod(V * h, h) - 0.5).astype(np.float32)
 
 
-def _preview_frames(out_dir: Path, sidecar: dict, aux: tuple | None):
-    """A function ``n -> linear frame n`` for the preview: the EXR frame, or with ``aux`` (albedo, normal) the
-    denoised one (:mod:`skinrender.render.denoise`: the two-call secant on the fast path, each frame otherwise)."""
-    from skinrender.io.exr import read_exr
-    from skinrender.render.denoise import denoise_frame, denoise_sequence
+def write_aovs(out_dir: Path, bundle, first: dict) -> None:
+    """``aovs.exr``: the bundle's maps at the pixel centres, through frame 0's ``uv`` AOV (channels ``first``)."""
+    from skinrender.io.exr import write_exr
 
-    def frame(n):
-        ch, _ = read_exr(out_dir / sidecar["frames"][n]["file"])
-        return np.stack([ch["R"], ch["G"], ch["B"]], -1)
+    if "uv.U" not in first:
+        return
+    hit = (first["uv.U"] != 0) | (first["uv.V"] != 0)
+    aov = {"hit": hit.astype(np.float32)}
+    for name in ("skin_mask", "perfusion", "melanin", "blood"):
+        m = bundle.load_map(name)
+        if m is None and name == "perfusion":
+            m = bundle.load_map("skin_mask")
+        if m is not None:
+            aov[name] = np.where(hit, _sample_map(m, first["uv.U"], first["uv.V"]), 0).astype(np.float32)
+    write_exr(out_dir / "aovs.exr", aov, {"quantity": "bundle maps at the pixel centres (frame 0's uv AOV)"})
 
-    if aux is None:
-        return frame
-    if sidecar["parameters"]["mode"] == "fast":
-        return denoise_sequence(frame, [f["pulse"] for f in sidecar["frames"]], *aux)
-    return lambda n: denoise_frame(frame(n), *aux)
 
+class PreviewSink:
+    """``preview.mkv`` written while the sequence renders (a :class:`skinrender.render.frame_loop.FrameSink`).
 
-def write_preview(out_dir, sidecar: dict, bundle=None, *, fps: float, aux: tuple | None = None) -> dict:
-    """Write ``preview.mkv`` (and ``aovs.exr`` when ``bundle`` is given) for a finished sequence; with ``aux``
-    (albedo, normal) the preview's frames are denoised (:func:`_preview_frames`)."""
-    from skinrender.io.media import FrameWriter
-    from skinrender.io.exr import read_exr, write_exr
-    from skinrender.render.denoise import DENOISER
+    :meth:`start` fixes the one exposure from frame 0 (:func:`exposure_for`, over the pixels whose ``uv`` AOV is
+    set) and opens the FFV1 16-bit writer under a temporary name; :meth:`prepare` tone-maps a frame on a writer
+    thread (:func:`tone_map`); :meth:`add` encodes it, in order, on the ordered lane; :meth:`finish` flushes and
+    renames the video into place.  Leaving the ``with`` block on an error removes the partial video.
+    """
 
-    out_dir = Path(out_dir)
-    first, _ = read_exr(out_dir / sidecar["frames"][0]["file"])
-    hit = (first["uv.U"] != 0) | (first["uv.V"] != 0) if "uv.U" in first else np.ones(first["R"].shape, bool)
-    frame_at = _preview_frames(out_dir, sidecar, aux)
-    rgb0 = frame_at(0)
-    e = exposure_for(rgb0, hit)
-    if bundle is not None and "uv.U" in first:
-        aov = {"hit": hit.astype(np.float32)}
-        for name in ("skin_mask", "perfusion", "melanin", "blood"):
-            m = bundle.load_map(name)
-            if m is None and name == "perfusion":
-                m = bundle.load_map("skin_mask")
-            if m is not None:
-                aov[name] = np.where(hit, _sample_map(m, first["uv.U"], first["uv.V"]), 0).astype(np.float32)
-        write_exr(out_dir / "aovs.exr", aov, {"quantity": "bundle maps at the pixel centres (frame 0's uv AOV)"})
-    h, w = rgb0.shape[:2]
-    with FrameWriter(out_dir / "preview.mkv", fps=fps, width=w, height=h) as fw:
-        for n in range(len(sidecar["frames"])):
-            fw.write(tone_map(frame_at(n), e))
-        fw.finish()
-    denoised = None if aux is None else (DENOISER + ("; fast path: the secant between the denoised frames at the "
-                                                     "lowest and highest pulse" if sidecar["parameters"]["mode"]
-                                                     == "fast" else "; every frame"))
-    return {"file": "preview.mkv", "codec": "ffv1", "bits_per_channel": 16, "exposure": e, "denoised": denoised,
-            "tone_map": f"255 * encode_srgb({e:.6g} * rgb_linear), pixels whose largest channel exceeds "
-                        f"{PREVIEW_KNEE} compressed as a whole (hue kept, skinrender.avatar.render.tone_map); one "
-                        f"exposure for all frames ({PREVIEW_WHITE} / P{PREVIEW_PERCENTILE} of frame 0's luminance "
-                        "on the avatar)"}
+    def __init__(self, path: Path, fps: float):
+        self.path, self.fps = Path(path), float(fps)
+        self.exposure = None
+        self.writer = None
+
+    def __enter__(self) -> "PreviewSink":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None and self.writer is not None:
+            self.writer.abort()
+        return False
+
+    def start(self, rgb: np.ndarray, channels) -> None:
+        from skinrender.io.media import FrameWriter
+
+        hit = ((channels["uv.U"] != 0) | (channels["uv.V"] != 0)) if "uv.U" in channels else np.ones(rgb.shape[:2], bool)
+        self.exposure = exposure_for(rgb, hit)
+        h, w = rgb.shape[:2]
+        self.writer = FrameWriter(self.path, fps=self.fps, width=w, height=h).__enter__()
+
+    def prepare(self, index: int, rgb: np.ndarray, channels) -> np.ndarray:
+        return tone_map(rgb, self.exposure)
+
+    def add(self, index: int, codes: np.ndarray) -> None:
+        self.writer.write(codes)
+
+    def finish(self, denoised: str | None) -> dict:
+        self.writer.finish()
+        e = self.exposure
+        return {"file": self.path.name, "codec": "ffv1", "bits_per_channel": 16, "exposure": e, "denoised": denoised,
+                "tone_map": f"255 * encode_srgb({e:.6g} * rgb_linear), pixels whose largest channel exceeds "
+                            f"{PREVIEW_KNEE} compressed as a whole (hue kept, skinrender.avatar.render.tone_map); "
+                            f"one exposure for all frames ({PREVIEW_WHITE} / P{PREVIEW_PERCENTILE} of frame 0's "
+                            "luminance on the avatar)"}
 
 
 # --------------------------------------------------------------------------- entry point
 
 def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, bpm: float = 72.0,
                   waveform: str = "data", spp: int = 64, resolution=(256, 256), seed: int = 0,
-                  amplitude: float | None = None, mode: str = "fast", camera="front", light: str = "studio",
+                  amplitude: float | None = None, mode: str | None = None, camera="front", light: str = "studio",
                   variant: str | None = None, overwrite: bool = False, progress: bool = True,
-                  preview: bool = True, denoise: bool = True, pulse=None) -> dict:
+                  preview: bool = True, denoise: bool = True, denoise_frames: bool = False, motion="still",
+                  compression: str | None = None, pulse=None) -> dict:
     """Render a bundle (module docstring) into ``out_dir``; returns the ``avatar_render.json`` record
-    (with the sequence sidecar under ``"sequence"`` and ``seconds_setup/render/writing``).
+    (with the sequence sidecar under ``"sequence"`` and the timings ``seconds_*``).
 
     ``pulse``: a ready :class:`skinrender.physio.pulse.Pulse` (else ``make_pulse(waveform, t, bpm)``).
-    ``denoise``: the preview's frames are denoised (:mod:`skinrender.render.denoise`); the EXR frames never are.
+    ``denoise``: the preview's frames are denoised (:mod:`skinrender.render.denoise`); ``denoise_frames``: the EXR
+    frames' colour too.  ``motion``: a preset of :data:`skinrender.avatar.motion.MOTION_PRESETS` or a CSV file
+    (:mod:`skinrender.avatar.motion`); a moving head renders every frame (``mode`` None: ``fast`` when still,
+    ``exact`` when moving).  ``compression``: the EXR frames' (:data:`skinrender.io.exr.COMPRESSIONS`; default
+    by mode, :data:`skinrender.render.sequence.DEFAULT_COMPRESSION`).
     """
-    from skinrender.physio.pulse import check_frame_count, check_sampling, make_pulse
-    from skinrender.checks import positive_float, positive_int
-    from skinrender.render.budget import check_sequence_size
-    from skinrender.render.scene import parse_resolution
-    from skinrender.render.sequence import sequence_output
     from skinrender.avatar.bundle import load_bundle
+    from skinrender.avatar.motion import MOTION_PRESETS, pose_table
+    from skinrender.io.exr import check_compression
+    from skinrender.render.sequence import DEFAULT_COMPRESSION, sequence_output
 
     t0 = time.perf_counter()
     bundle = load_bundle(bundle_path)          # refuses an unusable bundle before anything is written
+    moving = str(motion) not in MOTION_PRESETS or bool(MOTION_PRESETS[str(motion)])
+    mode = ("exact" if moving else "fast") if mode is None else mode
+    if mode == "fast" and moving:
+        raise SkinrenderError(f"motion '{motion}' moves the head, which the fast path (one pose, linearised) "
+                              "cannot render; drop --fast (a moving head renders every frame)")
+    pulse, settings = _checked_settings(frames, fps, bpm, waveform, spp, resolution, seed, mode, pulse)
+    pose_table(motion, pulse.t_s)              # a bad preset or CSV is refused before anything is written
+    settings.update({"camera": camera, "light": light, "amplitude": amplitude, "variant": variant,
+                     "overwrite": overwrite, "progress": progress, "preview": preview, "denoise": denoise,
+                     "denoise_frames": bool(denoise_frames), "motion": motion,
+                     "compression": check_compression(compression or DEFAULT_COMPRESSION[mode])})
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SkinrenderError(f"output '{out_dir}' exists and is not a folder")
+    with sequence_output(out_dir, overwrite, len(np.ravel(pulse.t_s)), inputs=[bundle.path]):
+        if overwrite:                      # the folder is skinrender's sequence (checked): drop the old extras
+            for name in ("preview.mkv", "aovs.exr", "avatar_render.json"):
+                (out_dir / name).unlink(missing_ok=True)
+        return _render_bundle(bundle, out_dir, pulse, t0, **settings)
+
+
+def _checked_settings(frames, fps, bpm, waveform, spp, resolution, seed, mode, pulse) -> tuple:
+    """``(pulse, settings)`` of :func:`render_avatar` once the numbers are checked, before anything is written."""
+    from skinrender.checks import positive_float, positive_int
+    from skinrender.physio.pulse import check_frame_count, check_sampling, make_pulse
+    from skinrender.render.budget import check_sequence_size
+    from skinrender.render.scene import parse_resolution
+
     frames = check_frame_count(frames, "--frames")
     fps = positive_float("--fps", fps)
     if pulse is None:            # a ready pulse (e.g. two fixed values for the weight check) carries its own sampling
@@ -359,36 +407,34 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
     w, h = resolution if isinstance(resolution, tuple) else parse_resolution(resolution)
     if mode not in ("fast", "exact"):
         raise SkinrenderError(f"unknown mode '{mode}'; use 'fast' or 'exact'")
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise SkinrenderError(f"output '{out_dir}' exists and is not a folder")
     if pulse is None:
         t_s = np.arange(frames, dtype=np.float64) / fps
         kw = {"seed": seed} if str(waveform).lower() in ("data", "sine") else {}
         pulse = make_pulse(waveform, t_s, bpm, **kw)
     check_sequence_size(w, h, spp, 1 if mode == "fast" else 0)        # all checked before the mesh is written
-    settings = {"camera": camera, "light": light, "spp": spp, "resolution": (w, h), "amplitude": amplitude,
-                "seed": seed, "mode": mode, "variant": variant, "overwrite": overwrite, "progress": progress,
-                "preview": preview, "denoise": denoise, "fps": fps, "waveform": waveform}
-    with sequence_output(out_dir, overwrite, len(np.ravel(pulse.t_s)), inputs=[bundle.path]):
-        if overwrite:                      # the folder is skinrender's sequence (checked): drop the old extras
-            for name in ("preview.mkv", "aovs.exr", "avatar_render.json"):
-                (out_dir / name).unlink(missing_ok=True)
-        return _render_bundle(bundle, out_dir, pulse, t0, **settings)
+    return pulse, {"spp": spp, "resolution": (w, h), "seed": seed, "mode": mode, "fps": fps, "waveform": waveform}
 
 
 def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, spp, resolution, amplitude, seed,
-                   mode, variant, overwrite, progress, preview, denoise, fps, waveform) -> dict:
-    """:func:`render_avatar` once everything is checked and its folder locked: the mesh, the sequence, the
-    preview and ``avatar_render.json``, each listed in the folder's manifest."""
+                   mode, variant, overwrite, progress, preview, denoise, denoise_frames, motion, compression, fps,
+                   waveform) -> dict:
+    """:func:`render_avatar` once everything is checked and its folder locked: the mesh, the sequence with the
+    preview written alongside, ``aovs.exr`` and ``avatar_render.json``, each listed in the folder's manifest."""
+    import contextlib
+
+    from skinrender.avatar.motion import head_motion
     from skinrender.io.atomic import write_json_atomic
+    from skinrender.io.exr import read_exr
     from skinrender.io.outputs import record_files
+    from skinrender.render.denoise import DENOISER
     from skinrender.render.scene import scenes_dir
     from skinrender.render.sequence import render_sequence
 
     w, h = resolution
     overrides, info = avatar_overrides(bundle, out_dir, camera=camera, light=light, spp=spp,
                                        resolution=(w, h), amplitude=amplitude)
+    rigid = head_motion(motion, pulse.t_s, bundle.load_mesh())
+    info["motion"] = {k: v for k, v in rigid.record().items() if k != "poses"}
     t_setup = time.perf_counter() - t0
     t1 = time.perf_counter()
     first_frame: list[float] = []
@@ -397,37 +443,51 @@ def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, sp
         if not first_frame:
             first_frame.append(time.perf_counter())
 
-    sidecar = render_sequence(scenes_dir() / TEMPLATE, out_dir, pulse, spp=spp, seed=seed, mode=mode,
-                              aovs=("uv",), variant=variant, scene_overrides=overrides, overwrite=overwrite,
-                              progress=progress, on_frame=on_frame,
-                              extra_parameters={"fps": fps, "waveform": str(waveform), "avatar": info})
-    t_seq_end = time.perf_counter()
-    # rendering = scene load + anchors (fast) or every render (exact) up to the first frame on disk; the rest of
-    # render_sequence is writing (fast: synthesis + EXR writes; exact: this split puts renders in "writing")
-    t_render = (first_frame[0] if first_frame else t_seq_end) - t1
-    t_frames = t_seq_end - t1 - t_render
-    t2 = time.perf_counter()
+    sink = PreviewSink(out_dir / "preview.mkv", fps) if preview else None
+    with sink or contextlib.nullcontext():
+        sidecar = render_sequence(scenes_dir() / TEMPLATE, out_dir, pulse, spp=spp, seed=seed, mode=mode,
+                                  aovs=("uv",), variant=variant, scene_overrides=overrides, overwrite=overwrite,
+                                  progress=progress, on_frame=on_frame, motion=None if rigid.still else rigid,
+                                  denoise=denoise_frames,
+                                  sink=sink, sink_denoised=denoise, compression=compression,
+                                  extra_parameters={"fps": fps, "waveform": str(waveform), "avatar": info})
+        preview_record = sink.finish(_denoised_note(denoise, mode)) if sink else None
+    t_end = time.perf_counter()
     record = {"format": "skinrender.avatar_render/1", **info, "fps": fps, "mode": mode, "spp": spp,
-              "resolution": [w, h], "n_frames": sidecar["n_frames"], "sequence": "sequence.json"}
+              "resolution": [w, h], "n_frames": sidecar["n_frames"], "sequence": "sequence.json",
+              "exr_denoised": DENOISER if denoise_frames else None, "exr_compression": compression}
+    record.update(_lut_record(info))
+    if preview_record:
+        record["preview"] = preview_record
+    write_aovs(out_dir, bundle, read_exr(out_dir / sidecar["frames"][0]["file"])[0])
+    # to the first frame on disk: scene load, AOVs, denoiser images, the fast path's anchors (or frame 0's render);
+    # after it: every other frame, with writing on background threads alongside (skinrender.io.writer)
+    record.update({"seconds_setup": round(t_setup, 3),
+                   "seconds_to_first_frame": round((first_frame[0] if first_frame else t_end) - t1, 3),
+                   "seconds_frames": round(t_end - (first_frame[0] if first_frame else t_end), 3),
+                   "seconds_total": round(time.perf_counter() - t0, 3)})
+    write_json_atomic(out_dir / "avatar_render.json", record)
+    record_files(out_dir, ["preview.mkv", "aovs.exr", "avatar_render.json"])
+    return {**record, "sidecar": sidecar}
+
+
+def _denoised_note(denoise: bool, mode: str) -> str | None:
+    from skinrender.render.denoise import DENOISER
+
+    if not denoise:
+        return None
+    return DENOISER + ("; fast path: the secant between the denoised frames at the lowest and highest pulse"
+                       if mode == "fast" else "; every frame")
+
+
+def _lut_record(info: dict) -> dict:
+    """The render LUT's hash, and a warning when the maps were fitted with another LUT."""
     from skinrender.render import skin_bsdf
 
     lut = skin_bsdf.get_default_lut()
     lut_hash = getattr(lut, "params", {}).get("lut_hash") if lut is not None else None
-    record["render_lut_hash"] = lut_hash
+    out = {"render_lut_hash": lut_hash}
     if info.get("maps_lut_hash") and lut_hash and info["maps_lut_hash"] != lut_hash:
-        record["warning"] = (f"the maps were fitted with LUT {info['maps_lut_hash']} but rendered with {lut_hash}: "
-                             "colours differ from the texture; refit with `skinrender avatar-maps --overwrite`")
-    if preview:
-        aux = None
-        if denoise:
-            from skinrender.render.denoise import render_scene_auxiliary
-
-            aux = render_scene_auxiliary(scenes_dir() / TEMPLATE, spp=spp, seed=seed, variant=variant,
-                                         overrides=overrides)
-        record["preview"] = write_preview(out_dir, sidecar, bundle, fps=fps, aux=aux)
-    t_write = time.perf_counter() - t2
-    record.update({"seconds_setup": round(t_setup, 3), "seconds_render": round(t_render, 3),
-                   "seconds_writing_frames": round(t_frames, 3), "seconds_writing_preview": round(t_write, 3)})
-    write_json_atomic(out_dir / "avatar_render.json", record)
-    record_files(out_dir, ["preview.mkv", "aovs.exr", "avatar_render.json"])
-    return {**record, "sidecar": sidecar}
+        out["warning"] = (f"the maps were fitted with LUT {info['maps_lut_hash']} but rendered with {lut_hash}: "
+                          "colours differ from the texture; refit with `skinrender avatar-maps --overwrite`")
+    return out

@@ -94,11 +94,13 @@ def cmd_render_avatar(args) -> int:
                       waveform=args.waveform, spp=args.spp, resolution=args.resolution, seed=args.seed,
                       amplitude=args.amplitude, mode=args.mode, camera=args.camera, light=args.light,
                       variant=args.variant, overwrite=args.overwrite, progress=args.progress,
-                      preview=not args.no_preview, denoise=not args.no_denoise)
+                      preview=not args.no_preview, denoise=not args.no_denoise,
+                      denoise_frames=args.denoise_frames, motion=args.motion, compression=args.exr_compression)
     print(f"{r['n_frames']} frames ({r['mode']}, {r['spp']} spp, {r['resolution'][0]}x{r['resolution'][1]}, camera "
-          f"{args.camera}, light {args.light}) in {args.output}" + (", preview.mkv" if not args.no_preview else "") +
-          f"; set-up {r['seconds_setup']:.1f} s, rendering {r['seconds_render']:.1f} s, "
-          f"preview {r['seconds_writing_preview']:.1f} s")
+          f"{args.camera}, light {args.light}, motion {r['motion']['motion']}) in {args.output}"
+          + (", preview.mkv" if not args.no_preview else "") +
+          f"; set-up {r['seconds_setup']:.1f} s, to the first frame {r['seconds_to_first_frame']:.1f} s, "
+          f"the other frames {r['seconds_frames']:.1f} s")
     if r.get("warning"):
         print(f"warning: {r['warning']}", file=sys.stderr)
     return 0
@@ -177,6 +179,7 @@ def _add_bake_perfusion(subparsers) -> None:
 
 
 def _add_render_avatar(subparsers) -> None:
+    from skinrender.avatar.motion import MOTION_PRESETS
     from skinrender.avatar.render import CAMERA_PRESETS, LIGHT_PRESETS
 
     p = subparsers.add_parser(
@@ -189,16 +192,23 @@ def _add_render_avatar(subparsers) -> None:
         "(`skinrender avatar-maps`); without a perfusion map the skin mask is used.",
         epilog="examples:\n  skinrender render-avatar scans/james.avatar.json -o out/james --frames 300 --bpm 72\n"
                "  skinrender render-avatar scans/james.avatar.json -o out/james34 --camera three-quarter "
-               "--light window --resolution 512x512 --spp 64")
+               "--light window --resolution 512x512 --spp 64\n"
+               "  skinrender render-avatar scans/james.avatar.json -o out/james_turn --motion turn --spp 16")
     p.add_argument("bundle", metavar="BUNDLE.json")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
     add_sequence_options(p, spp=64, resolution="256x256")
+    p.set_defaults(mode=None)       # render_avatar: the fast path for a still head, every frame for a moving one
     p.add_argument("--camera", default="front",
                    help=f"camera preset ({', '.join(CAMERA_PRESETS)}; default front) or a camera JSON file")
     p.add_argument("--light", default="studio", choices=sorted(LIGHT_PRESETS), help="light preset (default studio)")
     p.add_argument("--no-preview", action="store_true", help="do not write preview.mkv")
+    p.add_argument("--motion", default="still", metavar="PRESET|FILE.csv",
+                   help=f"head motion: {', '.join(MOTION_PRESETS)} (default still) or a CSV of per-frame yaw_deg, "
+                        "pitch_deg, roll_deg, tx_m, ty_m, tz_m; a moving head renders every frame")
     p.add_argument("--no-denoise", action="store_true",
-                   help="do not denoise the preview (Intel Open Image Denoise; the EXR frames are never denoised)")
+                   help="do not denoise the preview (Intel Open Image Denoise)")
+    p.add_argument("--denoise-frames", action="store_true",
+                   help="denoise the EXR frames' colour too (the header's 'denoised' says so; default: as rendered)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.set_defaults(func=cmd_render_avatar)
 

@@ -49,7 +49,11 @@ def add_quiet(p: argparse.ArgumentParser) -> None:
 
 
 def add_sequence_options(p: argparse.ArgumentParser, *, spp: int | None = None, resolution: str | None = None) -> None:
-    """The sequence options `render` and `render-avatar` share (frames, rate, pulse, sampling, mode, variant)."""
+    """The sequence options `render` and `render-avatar` share (frames, rate, pulse, sampling, mode, variant,
+    EXR compression)."""
+    from skinrender.io.exr import COMPRESSIONS
+    from skinrender.render.sequence import DEFAULT_COMPRESSION
+
     p.add_argument("--frames", type=int, default=90, help="number of frames (default 90)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate in frames per second (default 30)")
     p.add_argument("--bpm", type=float, default=72.0, help="heart rate in beats per minute (default 72)")
@@ -69,6 +73,9 @@ def add_sequence_options(p: argparse.ArgumentParser, *, spp: int | None = None, 
     g.add_argument("--exact", dest="mode", action="store_const", const="exact", help="render every frame")
     p.set_defaults(mode="fast")
     p.add_argument("--variant", default=None, help="Mitsuba variant (default: cuda_ad_spectral > llvm_ad_spectral)")
+    p.add_argument("--exr-compression", default=None, choices=COMPRESSIONS,
+                   help=f"lossless compression of the EXR frames (default {DEFAULT_COMPRESSION['fast']} on the fast "
+                        f"path, {DEFAULT_COMPRESSION['exact']} when every frame is rendered: measured, README \"Speed\")")
     add_overwrite(p, "a sequence skinrender wrote into the output folder")
 
 

@@ -46,7 +46,7 @@ def run_render(args: argparse.Namespace) -> int:
         Path(args.scene), Path(args.output), frames=args.frames, fps=args.fps, bpm=args.bpm,
         waveform=args.waveform, spp=args.spp, resolution=args.resolution, amplitude=args.amplitude,
         seed=args.seed, mode=args.mode, variant=args.variant, params=args.param, overwrite=args.overwrite,
-        progress=args.progress)
+        progress=args.progress, compression=args.exr_compression)
     n = sidecar["n_frames"]
     print(f"{n} frames ({sidecar['parameters']['mode']}, {sidecar['parameters']['spp']} spp, "
           f"{sidecar['parameters']['resolution'][0]}x{sidecar['parameters']['resolution'][1]}) in {args.output}")

@@ -1,8 +1,8 @@
 """Multichannel OpenEXR frames with exact header attributes (numpy + the ``OpenEXR`` package).
 
 Channels are 32-bit float (``FLOAT``) images, one ``H x W`` array per named
-channel (``R``, ``G``, ``B``, ``uv.U``, ``perfusion`` ...), ZIP-compressed
-(lossless).  Header attributes keep their values exactly:
+channel (``R``, ``G``, ``B``, ``uv.U``, ``perfusion`` ...), compressed losslessly
+(:data:`COMPRESSIONS`; ZIP unless the caller chooses another).  Header attributes keep their values exactly:
 
 * a Python/numpy float is stored as a *double* attribute: the OpenEXR 3.x
   Python binding stores a bare Python float as a 32-bit ``float`` attribute
@@ -31,7 +31,13 @@ import numpy as np
 from skinrender.io.atomic import atomic_path
 from skinrender.errors import SkinrenderError
 
-__all__ = ["write_exr", "read_exr", "STANDARD_HEADER_KEYS"]
+__all__ = ["write_exr", "read_exr", "STANDARD_HEADER_KEYS", "COMPRESSIONS", "check_compression"]
+
+#: The lossless compressions of the OpenEXR 2 file format that every EXR reader opens (OpenEXR's own
+#: "Technical Introduction", compression methods; the newer ZSTD and HTJ2K need OpenEXR 3.4+ readers and the lossy
+#: PXR24/B44/DWA change float32 values, so neither is offered).  Their cost on rendered frames is measured by
+#: ``benchmarks/bench_writer.py``: path-traced float32 noise leaves little for a lossless coder to remove.
+COMPRESSIONS = ("none", "rle", "zips", "zip", "piz")
 
 #: Attributes every EXR header has (OpenEXR file layout, "Technical Introduction to OpenEXR",
 #: required header attributes); :func:`read_exr` leaves them out of the user attributes.
@@ -60,12 +66,24 @@ def _attr_value(key: str, value: Any):
     )
 
 
-def write_exr(path: str | os.PathLike, channels: Mapping[str, np.ndarray], attrs: Mapping[str, Any] | None = None) -> Path:
+def check_compression(name: str) -> str:
+    """``name`` if it is one of :data:`COMPRESSIONS`, else a one-line error naming them."""
+    if name not in COMPRESSIONS:
+        raise SkinrenderError(f"unknown EXR compression '{name}'; choose one of {', '.join(COMPRESSIONS)}")
+    return name
+
+
+def write_exr(path: str | os.PathLike, channels: Mapping[str, np.ndarray], attrs: Mapping[str, Any] | None = None,
+              *, compression: str = "zip") -> Path:
     """Write ``channels`` (name -> ``H x W`` float array) and ``attrs`` to ``path`` atomically.
 
-    All channels must have the same shape; they are stored as float32.
+    All channels must have the same shape; they are stored as float32.  ``compression``: one of
+    :data:`COMPRESSIONS`.
     """
     import OpenEXR
+
+    method = getattr(OpenEXR, f"{'NO' if compression == 'none' else check_compression(compression).upper()}"
+                              "_COMPRESSION")
 
     path = Path(path)
     if not channels:
@@ -81,7 +99,7 @@ def write_exr(path: str | os.PathLike, channels: Mapping[str, np.ndarray], attrs
         elif a.shape != shape:
             raise SkinrenderError(f"EXR channel '{name}' has shape {a.shape}, expected {shape} like the others")
         data[str(name)] = a
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header = {"compression": method, "type": OpenEXR.scanlineimage}
     for key, value in (attrs or {}).items():
         if key in STANDARD_HEADER_KEYS:
             raise SkinrenderError(f"EXR attribute name '{key}' is reserved by OpenEXR; choose another")

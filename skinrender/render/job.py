@@ -101,7 +101,7 @@ def _scene_spp(scene: Path, overrides: dict) -> int:
 
 
 def render_scene_file(scene: Path, out_dir: Path, *, frames, fps, bpm, waveform, spp, resolution, amplitude, seed, mode,
-            variant, params, overwrite, progress) -> dict:
+            variant, params, overwrite, progress, compression: str | None = None) -> dict:
     """Render ``frames`` frames of a pulse at ``bpm`` through ``scene`` into ``out_dir``; return the sidecar dict.
 
     ``spp``, ``resolution`` (``"WxH"`` or ``(w, h)``), ``amplitude`` and ``params`` (``["NAME=VALUE", ...]``) set
@@ -125,7 +125,8 @@ def render_scene_file(scene: Path, out_dir: Path, *, frames, fps, bpm, waveform,
 
     return render_sequence(
         scene, out_dir, pulse, spp=n_spp, seed=seed, mode=mode, variant=variant, scene_overrides=overrides,
-        overwrite=overwrite, progress=progress, extra_parameters={"fps": fps, "waveform": str(waveform)})
+        overwrite=overwrite, progress=progress, extra_parameters={"fps": fps, "waveform": str(waveform)},
+        compression=compression)
 
 
 def render_chart_demo(out_dir, frames: int = DEMO_DEFAULTS["frames"], *, fps: float = DEMO_DEFAULTS["fps"],

@@ -60,6 +60,7 @@ which every file is listed there or named by the sidecar
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import os
@@ -73,10 +74,13 @@ import numpy as np
 from skinrender import interrupts
 from skinrender.io.atomic import json_default, write_json_atomic
 from skinrender.errors import Interrupted, SkinrenderError
-from skinrender.io.exr import read_exr, write_exr
+from skinrender.io.exr import check_compression, read_exr
+from skinrender.io.writer import DEFAULT_WORKERS
 from skinrender.io.outputs import (MANIFEST, folder_files, is_partial_name, manifest_files, output_lock,
                                    prepare_output, record_files)
 from skinrender.render.budget import check_sequence_size
+from skinrender.render.denoise import DENOISER
+from skinrender.render.frame_loop import FrameRun, render_frames
 from skinrender.render.integrator import set_opaque
 
 __all__ = [
@@ -93,6 +97,12 @@ SEQUENCE_FORMAT = "skinrender.sequence/1"
 #: at the end or on an interruption; frames on disk but not yet recorded are recognised on resume
 #: by their header (frame_index, sequence_id).
 SIDECAR_INTERVAL_S = 1.0
+#: EXR compression of the frames by mode (:data:`skinrender.io.exr.COMPRESSIONS`), chosen by measurement
+#: (``benchmarks/bench_writer.py``, README "Speed"): on path-traced float32 frames ZIP saves about a quarter of the
+#: bytes at about nine times the cost of storing them as they are.  When every frame is rendered, that cost hides
+#: behind the next render on the writer threads; on the fast path, where a frame is synthesised in milliseconds,
+#: it would be most of the run.
+DEFAULT_COMPRESSION = {"fast": "none", "exact": "zip"}
 #: Radiance below which the fast path switches from the exponential to the linear form.
 I0_FLOOR = 1e-12
 
@@ -481,87 +491,13 @@ def _scene_drives(params, keys) -> list[PulseDrive]:
     return drives
 
 
-@dataclass
-class _Run:
-    """What the frame loop of :func:`render_sequence` needs."""
-
-    mi: Any
-    dr: Any
-    scene: Any
-    params: Any
-    drives: list[PulseDrive]
-    integrator: Any
-    mode: str
-    spp: int
-    seed: int
-    sequence_id: str
-    static: dict
-    blood_lin: dict
-    anchor_imgs: dict
-
-    def image(self, p: float) -> np.ndarray:
-        """The frame's linear sRGB image at pulse ``p``: rendered (exact) or synthesised from the nearest anchor."""
-        if self.mode == "exact":
-            set_pulse(self.mi, self.dr, self.params, self.drives, p)
-            return np.array(self.integrator.render(self.scene, seed=self.seed, spp=self.spp), np.float32)
-        anchors = np.array(list(self.anchor_imgs))
-        a = float(anchors[np.argmin(np.abs(anchors - p))])
-        I_a, G_a = self.anchor_imgs[a]
-        return synthesize_frame(I_a, G_a, p - a).astype(np.float32)
-
-    def write_frame(self, path: Path, i: int, t_s: float, p: float, hr_bpm: float) -> None:
-        """Write frame ``i`` (colour, static AOVs, blood at ``p``) with its header attributes."""
-        img = self.image(p)
-        channels = {"R": img[..., 0], "G": img[..., 1], "B": img[..., 2]}
-        channels.update(self.static)
-        if self.blood_lin:
-            channels["blood"] = self.blood_lin["blood0"] + np.float32(p) * self.blood_lin["dblood_dp"]
-        attrs = {"frame_index": i, "t_s": t_s, "pulse": p, "heart_rate_bpm": hr_bpm,
-                 "sequence_id": self.sequence_id, "mode": self.mode, "spp": self.spp, "seed": self.seed,
-                 "variant": self.mi.variant(), "colorspace": "linear sRGB (Rec. 709 primaries, D65 white)"}
-        write_exr(path, channels, attrs)
-
-
-def _anchor_renders(run: _Run, anchors: Sequence[float]) -> dict[float, tuple[np.ndarray, np.ndarray]]:
+def _anchor_renders(run, anchors: Sequence[float]) -> dict[float, tuple[np.ndarray, np.ndarray]]:
     """``{a: (I_a, G_a)}``: same-seed primal and pulse derivative at every anchor (fast mode)."""
     from skinrender.render.integrator import render_pulse_derivative
 
     drive = [(d.key, d.base, d.slope) for d in run.drives]
     return {a: render_pulse_derivative(run.scene, run.params, drive, spp=run.spp, seed=run.seed, pulse=a,
                                        integrator=run.integrator) for a in anchors}
-
-
-def _render_frames(run: _Run, out_dir: Path, sidecar: dict, done: set[int], progress: bool,
-                   on_frame: Callable[[int], None] | None) -> None:
-    """Render every frame not in ``done``, recording each in ``sidecar`` (rewritten as the module docstring says)."""
-    from tqdm.auto import tqdm
-
-    frames = sidecar["frames"]
-    n = len(frames)
-    last_write = time.monotonic()
-    bar = tqdm(total=n, initial=len(done), disable=not progress, desc=f"render ({run.mode})", unit="frame")
-    try:
-        for i, fr in enumerate(frames):
-            if i in done:
-                continue
-            interrupts.raise_if_interrupted()       # also a Ctrl-C that Dr.Jit or a callback swallowed
-            run.write_frame(out_dir / frame_name(i), i, fr["t_s"], fr["pulse"], fr["heart_rate_bpm"])
-            done.add(i)
-            fr["complete"] = True
-            sidecar["complete"] = len(done) == n
-            now = time.monotonic()
-            if run.mode == "exact" or now - last_write >= SIDECAR_INTERVAL_S:   # the last one: in finally
-                write_json_atomic(out_dir / SIDECAR, sidecar)
-                _record(out_dir, done)
-                last_write = now
-            bar.update(1)
-            if on_frame is not None:
-                on_frame(i)
-    finally:
-        bar.close()
-        with interrupts.deferred():                 # record every finished frame, also on Ctrl-C
-            write_json_atomic(out_dir / SIDECAR, sidecar)
-            _record(out_dir, done)
 
 
 def render_sequence(
@@ -582,6 +518,12 @@ def render_sequence(
     scene_overrides: Mapping[str, Any] | None = None,
     extra_parameters: Mapping[str, Any] | None = None,
     on_frame: Callable[[int], None] | None = None,
+    motion=None,
+    denoise: bool = False,
+    sink=None,
+    sink_denoised: bool = False,
+    compression: str | None = None,
+    workers: int = DEFAULT_WORKERS,
 ) -> dict:
     """Render ``pulse`` through ``scene_or_path`` into ``out_dir``; return the final sidecar dict.
 
@@ -595,6 +537,12 @@ def render_sequence(
     ``on_frame(index)`` is called after each frame is on disk and recorded.
     The sidecar's ``parameters.pulse_parameters`` holds what every skin BSDF
     rendered with (:func:`skinrender.render.pulse_record.pulse_parameter_record`).
+    ``motion``: a :class:`skinrender.render.rigid.RigidMotion` (one pose per frame; exact mode unless every pose
+    is the identity); its poses go into each frame's header and the sidecar.  ``denoise``: the frames' colour
+    is denoised (:mod:`skinrender.render.denoise`).  ``sink``: a :class:`skinrender.render.frame_loop.FrameSink`
+    fed every frame in order (denoised with ``sink_denoised``).  ``compression``: the frames' EXR compression
+    (:data:`skinrender.io.exr.COMPRESSIONS`; None: :data:`DEFAULT_COMPRESSION` of the mode); ``workers``: writer
+    threads (:mod:`skinrender.io.writer`).
 
     The output policy (:mod:`skinrender.io.outputs`): ``out_dir`` is checked before any work
     (:func:`check_sequence_folder`), locked for the run (a second run on it fails at once) and its MANIFEST
@@ -609,7 +557,8 @@ def render_sequence(
         return _render_sequence(scene_or_path, out_dir, pulse, spp=spp, seed=seed, mode=mode, keys=keys,
                                 aovs=aovs, anchors=anchors, progress=progress, resume=resume,
                                 overwrite=overwrite, variant=variant, scene_overrides=scene_overrides,
-                                extra_parameters=extra_parameters, on_frame=on_frame)
+                                extra_parameters=extra_parameters, on_frame=on_frame,
+                                output=_Output(motion, denoise, sink, sink_denoised, compression, workers))
 
 
 @contextlib.contextmanager
@@ -659,14 +608,41 @@ def _after_failure(out_dir: Path, created: bool, n_frames: int, exc: BaseExcepti
                           "resume") from None
 
 
+@dataclass(frozen=True)
+class _Output:
+    """The per-frame options of :func:`render_sequence` that its frame loop needs."""
+
+    motion: Any
+    denoise: bool
+    sink: Any
+    sink_denoised: bool
+    compression: str
+    workers: int
+
+
+def _checked_motion(motion, mode: str, n_frames: int):
+    """``motion`` if it fits the request (one pose per frame; a moving one only in exact mode)."""
+    if motion is None:
+        return None
+    if len(motion) != n_frames:
+        raise SkinrenderError(f"the motion has {len(motion)} poses for {n_frames} frames; give one pose per frame")
+    if mode == "fast" and not motion.still:
+        raise SkinrenderError("a moving mesh cannot use the fast path (one pose linearised); use mode 'exact'")
+    return motion
+
+
 def _render_sequence(scene_or_path, out_dir: Path, pulse, *, spp, seed, mode, keys, aovs, anchors, progress,
-                     resume, overwrite, variant, scene_overrides, extra_parameters, on_frame) -> dict:
+                     resume, overwrite, variant, scene_overrides, extra_parameters, on_frame, output) -> dict:
     """:func:`render_sequence` once its folder is checked and locked."""
     from skinrender.render.backend import mitsuba
     from skinrender.render.pulse_record import pulse_parameter_record
 
+    t_start = time.perf_counter()
     anchors = _checked_request(mode, spp, aovs, anchors)
     t_s, values, hr = _pulse_arrays(pulse)
+    motion = _checked_motion(output.motion, mode, t_s.size)
+    output = dataclasses.replace(output, compression=check_compression(output.compression
+                                                                       or DEFAULT_COMPRESSION[mode]))
     mi = mitsuba(variant)
     import drjit as dr
 
@@ -686,6 +662,8 @@ def _render_sequence(scene_or_path, out_dir: Path, pulse, *, spp, seed, mode, ke
         "pulse_parameters": pulse_parameter_record(params, property_variables, scene_overrides),
         "anchors": list(anchors) if mode == "fast" else None,
         "aovs": list(aovs),
+        "motion": None if motion is None else motion.record(),
+        "denoised": DENOISER if output.denoise else None,
         "pulse": _pulse_record(pulse),
         "t_s": t_s.tolist(), "pulse_value": values.tolist(),
         "heart_rate_bpm": float(np.mean(hr)),
@@ -701,13 +679,46 @@ def _render_sequence(scene_or_path, out_dir: Path, pulse, *, spp, seed, mode, ke
                     "heart_rate_bpm": float(hr[i]), "complete": i in done} for i in range(t_s.size)],
         "complete": len(done) == t_s.size,
     }
+    sidecar["output"] = {"exr_compression": output.compression, "writer_threads": int(output.workers)}
     write_json_atomic(out_dir / SIDECAR, sidecar)
     _record(out_dir, done)
-    if sidecar["complete"]:
+    if sidecar["complete"] and output.sink is None:
         return sidecar
-    static, blood_lin = render_aovs(mi, dr, scene, params, drives, aovs)
-    run = _Run(mi, dr, scene, params, drives, integrator, mode, int(spp), int(seed), sequence_id, static, blood_lin, {})
-    if mode == "fast":
+    run = _frame_run(mi, dr, scene, params, drives, integrator, mode, spp, seed, sequence_id, aovs, output)
+    if mode == "fast" and (not sidecar["complete"] or run.sink_denoised):
         run.anchor_imgs = _anchor_renders(run, anchors)
-    _render_frames(run, out_dir, sidecar, done, progress, on_frame)
+    run.denoiser = _denoiser(run, values) if (run.denoise_frames or run.sink_denoised) else None
+    sidecar["timing"] = {"seconds_before_frames": round(time.perf_counter() - t_start, 3)}
+    render_frames(run, out_dir, sidecar, done, progress, on_frame, lambda d: _record(out_dir, d), SIDECAR_INTERVAL_S)
     return sidecar
+
+
+def _frame_run(mi, dr, scene, params, drives, integrator, mode, spp, seed, sequence_id, aovs, output) -> FrameRun:
+    """The frame loop's :class:`~skinrender.render.frame_loop.FrameRun`, with the still scene's AOVs (and its
+    albedo and normal images when a denoiser needs them) or the setter of a moving mesh's pose."""
+    from skinrender.render.denoise import render_auxiliary
+    from skinrender.render.rigid import PoseSetter
+
+    run = FrameRun(mi, dr, scene, params, drives, integrator, mode, int(spp), int(seed), sequence_id, tuple(aovs),
+                   motion=output.motion, denoise_frames=bool(output.denoise), sink=output.sink,
+                   sink_denoised=bool(output.sink_denoised and output.sink is not None),
+                   compression=output.compression, workers=int(output.workers))
+    run.want_aux = run.denoise_frames or run.sink_denoised
+    if output.motion is not None and not output.motion.still:
+        run.poser = PoseSetter(mi, params, output.motion)
+        return run
+    run.static, run.blood_lin = render_aovs(mi, dr, scene, params, drives, aovs)
+    if run.want_aux:
+        run.aux = render_auxiliary(scene, spp=run.spp, seed=run.seed)
+    return run
+
+
+def _denoiser(run: FrameRun, pulses: np.ndarray):
+    """``(n, rgb, aux) -> denoised``: the secant between the denoised frames at the lowest and highest pulse on the
+    fast path (:func:`skinrender.render.denoise.denoise_sequence`), one denoiser call per frame otherwise."""
+    from skinrender.render.denoise import denoise_frame, denoise_sequence
+
+    if run.mode == "fast":
+        secant = denoise_sequence(lambda n: run.image(float(pulses[n])), pulses, *run.aux)
+        return lambda n, rgb, aux: secant(n)
+    return lambda n, rgb, aux: denoise_frame(rgb, *aux)
