@@ -5,9 +5,10 @@ texture, ``bake_perfusion``) in the cache folder and reused on later runs; their
 separately.  The timed runs are ``skinrender.avatar.render.render_avatar``:
 
 * set-up: bundle validation and loading, mesh -> PLY, camera and light parameters, pulse;
-* rendering alone: what the main thread spends making frames: scene load, AOVs, the denoiser's albedo and
-  normal images, the primal and the forward derivative, then every frame's synthesis (fast path) or render
-  (a moving head);
+* rendering alone: every frame made as ``render_avatar`` makes it, written nowhere
+  (:func:`skinrender.render.sequence.render_images`): set-up, scene load, AOVs, the denoiser's albedo and normal
+  images, the primal and the forward derivative and every frame's synthesis (fast path) or every frame's render
+  (a moving head), denoised;
 * end to end: the whole ``render_avatar`` call, with the EXR frames, the denoised preview (tone map + FFV1
   16-bit) and the AOV file written on background threads alongside (:mod:`skinrender.io.writer`).
 
@@ -28,6 +29,8 @@ import os
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 
 
@@ -62,10 +65,48 @@ def prepare_bundle() -> tuple[Path, dict]:
     return b, cost
 
 
+def render_alone(bundle, frames: int, res, spp: int, motion: str = "still", denoise: bool = True) -> tuple:
+    """``(seconds, frame 0)``: every frame made the way ``render_avatar`` makes it (set-up, scene, AOVs, denoiser
+    images, anchors or renders, the denoised frames), nothing written (:func:`skinrender.render.sequence.render_images`)."""
+    from skinrender.avatar.bundle import load_bundle
+    from skinrender.avatar.motion import head_motion
+    from skinrender.avatar.render import TEMPLATE, avatar_overrides
+    from skinrender.physio.pulse import make_pulse
+    from skinrender.render.scene import scenes_dir
+    from skinrender.render.sequence import render_images
+
+    t0, first = time.perf_counter(), None
+    with tempfile.TemporaryDirectory(prefix="bench_avatar_") as tmp:
+        b = load_bundle(bundle)
+        ov, _ = avatar_overrides(b, Path(tmp) / "seq", spp=spp, resolution=res)
+        pulse = make_pulse("data", np.arange(frames) / 30.0, 72.0, seed=0)
+        rigid = head_motion(motion, pulse.t_s, b.load_mesh())
+        moving = not rigid.still
+        for n, img in render_images(scenes_dir() / TEMPLATE, pulse, spp=spp, mode="exact" if moving else "fast",
+                                    scene_overrides=ov, motion=rigid if moving else None, denoise=denoise):
+            if n == 0:
+                first = img
+    return time.perf_counter() - t0, first
+
+
+def encode_floor(frame: np.ndarray, frames: int) -> float:
+    """Seconds to tone-map and encode ``frames`` copies of ``frame`` as the preview does (FFV1 16-bit), nothing
+    else running in this process: the least a lossless 16-bit preview adds where frames cost milliseconds."""
+    from skinrender.avatar.render import exposure_for, tone_map
+    from skinrender.io.media import FrameWriter
+
+    e = exposure_for(frame, np.ones(frame.shape[:2], bool))
+    with tempfile.TemporaryDirectory(prefix="bench_avatar_") as tmp:
+        t0 = time.perf_counter()
+        with FrameWriter(Path(tmp) / "p.mkv", fps=30.0, width=frame.shape[1], height=frame.shape[0]) as fw:
+            for _ in range(frames):
+                fw.write(tone_map(frame, e))
+            fw.finish()
+        return time.perf_counter() - t0
+
+
 def timed_render(bundle, frames: int, res, spp: int, **kw) -> dict:
-    """One render_avatar run in a temporary folder: its record, with ``rendering`` = everything but writing (the
-    set-up, then what the main thread spent before and in the frame loop: scene load, AOVs, denoiser images,
-    anchors or renders, synthesis) and ``total`` the wall time."""
+    """One render_avatar run in a temporary folder: its record, with ``total`` its wall time."""
     from skinrender.avatar.render import render_avatar
 
     with tempfile.TemporaryDirectory(prefix="bench_avatar_") as tmp:
@@ -73,20 +114,17 @@ def timed_render(bundle, frames: int, res, spp: int, **kw) -> dict:
         r = render_avatar(bundle, Path(tmp) / "seq", frames=frames, fps=30.0, bpm=72.0, spp=spp, resolution=res,
                           progress=False, **kw)
         r["total"] = time.perf_counter() - t0
-    timing = r["sidecar"]["timing"]
-    r["rendering"] = r["seconds_setup"] + timing["seconds_before_frames"] + timing["seconds_frame_compute"]
     return r
 
 
-def report(label: str, r: dict) -> None:
+def report(label: str, r: dict, alone: float) -> None:
     t = r["sidecar"]["timing"]
     print(f"{label}: {r['n_frames']} frames {r['resolution'][0]}x{r['resolution'][1]}, {r['spp']} spp, {r['mode']}, "
           f"EXR {r['exr_compression']}, preview {'yes' if r.get('preview') else 'no'}")
-    print(f"  set-up {r['seconds_setup']:6.2f} s   rendering alone {r['rendering']:6.2f} s (set-up included)   loop "
-          f"{t['seconds_frame_loop']:6.2f} s (main thread {t['seconds_frame_compute']:.2f} s)   end to end "
-          f"{r['total']:6.2f} s")
-    print(f"  end to end / rendering alone = {r['total'] / r['rendering']:.2f}x   "
-          f"({1000 * r['total'] / r['n_frames']:.1f} ms/frame)")
+    print(f"  rendering alone {alone:6.2f} s   end to end {r['total']:6.2f} s (set-up {r['seconds_setup']:.2f} s, "
+          f"before the frames {t['seconds_before_frames']:.2f} s, frame loop {t['seconds_frame_loop']:.2f} s)")
+    print(f"  end to end / rendering alone = {r['total'] / alone:.2f}x   ({1000 * r['total'] / r['n_frames']:.1f} "
+          "ms/frame)")
 
 
 def main(argv=None) -> int:
@@ -109,15 +147,21 @@ def main(argv=None) -> int:
     for k, v in cost.items():
         print(f"one-off (now cached) {k}: {v:.1f} s")
     res = parse_resolution(args.resolution)
-    import drjit  # noqa: F401  (warm the imports so the first run is not charged for them)
 
     timed_render(bundle, 2, (64, 64), 4)                          # kernels compiled and cached once
-    report("still head, fast path", timed_render(bundle, args.frames, res, args.spp))
-    report("still head, fast path, EXR only", timed_render(bundle, args.frames, res, args.spp, preview=False))
-    report("still head, fast path, ZIP EXR", timed_render(bundle, args.frames, res, args.spp, compression="zip"))
+    n, mres, mspp = args.frames, parse_resolution(args.moving_resolution), args.moving_spp
+    # each end-to-end run right after its own rendering-alone run (same work: denoised when there is a preview)
+    alone, frame = render_alone(bundle, n, res, args.spp)
+    report("still head, fast path", timed_render(bundle, n, res, args.spp), alone)
+    floor = encode_floor(frame, n)
+    print(f"  the preview alone (tone map + FFV1 16-bit of {n} frames, nothing else running): {floor:.2f} s; "
+          f"rendering alone + that = {alone + floor:.2f} s = {(alone + floor) / alone:.2f}x rendering alone")
+    report("still head, fast path, ZIP EXR", timed_render(bundle, n, res, args.spp, compression="zip"), alone)
+    alone, _ = render_alone(bundle, n, res, args.spp, denoise=False)
+    report("still head, fast path, no preview", timed_render(bundle, n, res, args.spp, preview=False), alone)
+    alone, _ = render_alone(bundle, args.moving_frames, mres, mspp, "turn")
     report("turning head, every frame rendered",
-           timed_render(bundle, args.moving_frames, parse_resolution(args.moving_resolution), args.moving_spp,
-                        motion="turn"))
+           timed_render(bundle, args.moving_frames, mres, mspp, motion="turn"), alone)
     return 0
 
 

@@ -9,9 +9,11 @@ is rendered once to compile its kernel, then ``--repeats`` timed renders are
 interleaved (skin, diffuse, skin, ...) and the median ratio is printed.
 Goal: ratio <= 1.1 for ``skin`` (constant chromophores: the per-frame
 spectrum path of the BSDF).  Also times ``lut_mode="exact"``, a perfusion map
-(``skin_perf_map``: the 3-D melanin-slice path) and melanin + perfusion maps
-(``skin_all_maps``: the 4-D table), and reports CPU-time ratios (steadier than
-wall time on a shared machine).
+(``skin_perf_map``: the 3-D melanin-slice path), melanin + perfusion maps
+(``skin_all_maps``: the 4-D table) and melanin + blood + perfusion maps (``skin_scan_maps``, a scan avatar's skin),
+and reports CPU-time ratios (steadier than wall time on a shared machine).  The textured skin is also compared with
+the textured reference, ``diffuse_bitmap``: the same diffuse with a 64x64 sRGB bitmap around the skin's colour,
+spectrally upsampled as Mitsuba does the scan's texture (goal <= 1.1x).
 
 Run:  python benchmarks/bench_bsdf.py [--res 256] [--spp 16] [--repeats 7] [--variant llvm_ad_spectral]
 
@@ -23,7 +25,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -79,6 +83,14 @@ def make_scene(mi, bsdf: dict, res: int, spp: int):
     })
 
 
+def refl_srgb(mi, table) -> np.ndarray:
+    """The linear sRGB of a reflectance spectrum under D65 (skinrender.colorimetry), for the textured reference."""
+    from skinrender.colorimetry import channel_response
+
+    wl, r = np.array(table).T
+    return np.clip(channel_response(r, wl, "D65", "srgb"), 0.0, 1.0)
+
+
 def make_scenes(mi, lut, res: int, spp: int) -> dict:
     """The timed scenes: the skin BSDF on each kernel path, and the ``diffuse`` reference of the same albedo."""
     from skinrender.physio.blood import effective_blood_so2
@@ -96,6 +108,16 @@ def make_scenes(mi, lut, res: int, spp: int) -> dict:
         data = rng.uniform(lo, hi, (64, 64, 1)).astype(np.float32)
         return {"type": "bitmap", "data": mi.TensorXf(data), "raw": True}
 
+    def rgb_bitmap(rgb):  # a 64x64 8-bit sRGB PNG around the skin's colour (+-10 %), read as the scan's texture is
+        import imageio.v3 as iio
+
+        from skinrender.colorimetry import encode_srgb
+
+        lin = np.clip(np.asarray(rgb, np.float64) * rng.uniform(0.9, 1.1, (64, 64, 1)), 0, 1)
+        path = Path(tempfile.mkdtemp(prefix="bench_bsdf_")) / "texture.png"
+        iio.imwrite(path, np.round(255 * encode_srgb(lin)).astype(np.uint8))
+        return {"type": "bitmap", "filename": str(path)}
+
     return {
         "skin": make_scene(mi, {"type": "skin"}, res, spp),
         "skin_exact": make_scene(mi, {"type": "skin", "lut_mode": "exact"}, res, spp),
@@ -105,13 +127,21 @@ def make_scenes(mi, lut, res: int, spp: int) -> dict:
         "skin_all_maps": make_scene(mi, {"type": "skin", "perfusion": bitmap(0.5, 1.0),
                                          "melanin": bitmap(0.9 * sb.DEFAULT_MELANIN, 1.1 * sb.DEFAULT_MELANIN)},
                                     res, spp),
+        # melanin, blood and perfusion maps: the three fetches of a scan avatar's skin (skinrender.avatar.render)
+        "skin_scan_maps": make_scene(mi, {"type": "skin", "perfusion": bitmap(0.5, 1.0),
+                                          "melanin": bitmap(0.9 * sb.DEFAULT_MELANIN, 1.1 * sb.DEFAULT_MELANIN),
+                                          "blood": bitmap(0.9 * sb.DEFAULT_BLOOD, 1.1 * sb.DEFAULT_BLOOD)},
+                                     res, spp),
+        # the textured reference: diffuse with a 64x64 sRGB PNG (decoded and spectrally upsampled, as the scan's)
+        "diffuse_bitmap": make_scene(mi, {"type": "diffuse", "reflectance": rgb_bitmap(refl_srgb(mi, table))},
+                                     res, spp),
         "diffuse": make_scene(mi, {"type": "diffuse", "reflectance": {"type": "spectrum", "value": table}}, res, spp),
     }
 
 
 def time_renders(mi, dr, scenes: dict, repeats: int):
     """``(first render s, wall s lists, CPU s lists, mean pixel values)`` per scene, renders interleaved."""
-    params = {k: mi.traverse(scenes[k]) for k in scenes if k != "diffuse"}
+    params = {k: mi.traverse(scenes[k]) for k in scenes if not k.startswith("diffuse")}
 
     def timed(name, seed):
         w0, c0 = time.perf_counter(), time.process_time()
@@ -165,7 +195,7 @@ def main(argv=None) -> float:
     print("first render (compile + run): " + ", ".join(f"{k} {v:.3f} s" for k, v in warm.items()))
     print("mean pixel value: " + ", ".join(f"{k} {v:.4f}" for k, v in means.items()))
     result = None
-    for name in (k for k in scenes if k != "diffuse"):
+    for name in (k for k in scenes if not k.startswith("diffuse")):
         rw, rc = ratios(wall, name), ratios(cpu, name)
         print(f"{name:13s}: median wall {statistics.median(wall[name]):.3f} s vs diffuse "
               f"{statistics.median(wall['diffuse']):.3f} s; per-repeat wall ratios "
@@ -175,6 +205,14 @@ def main(argv=None) -> float:
         if name == "skin":
             result = statistics.median(rw)
     print(f"median ratio skin/diffuse = {result:.3f} (goal <= 1.10: {'met' if result <= 1.10 else 'NOT met'})")
+    # textured skin against the textured reference, per repeat (the goal of issue 12: <= 1.1x)
+    for name in ("skin_all_maps", "skin_scan_maps"):
+        r = statistics.median(a / b for a, b in zip(wall[name], wall["diffuse_bitmap"]))
+        rc = statistics.median(a / b for a, b in zip(cpu[name], cpu["diffuse_bitmap"]))
+        print(f"median ratio {name}/diffuse_bitmap: wall {r:.3f}, CPU time {rc:.3f} "
+              f"(goal <= 1.10: {'met' if r <= 1.10 else 'NOT met'})")
+    tex = statistics.median(a / b for a, b in zip(wall["diffuse_bitmap"], wall["diffuse"]))
+    print(f"the bitmap itself: diffuse_bitmap/diffuse = {tex:.3f} (one texture fetch and its spectral upsampling)")
     return result
 
 

@@ -18,6 +18,7 @@ cached, else builds the coarse test LUT (fast=True) in a temporary folder and sa
 from __future__ import annotations
 
 import argparse
+import functools
 import tempfile
 import time
 import types
@@ -50,7 +51,7 @@ def render_only(mi, scene, pulse, anchors, spp: int, seed: int, exact_frames: in
     import drjit as dr
 
     from skinrender.render.integrator import make_integrator, render_pulse_derivative
-    from skinrender.render.sequence import PulseDrive, find_pulse_keys, set_pulse, synthesize_frame
+    from skinrender.render.sequence import Anchor, PulseDrive, find_pulse_keys, set_pulse
 
     params = mi.traverse(scene)
     keys = find_pulse_keys(params)
@@ -59,12 +60,12 @@ def render_only(mi, scene, pulse, anchors, spp: int, seed: int, exact_frames: in
     render_pulse_derivative(scene, params, keys, spp=spp, seed=seed, integrator=integ)  # compile once
     t_compile = time.perf_counter() - t0
     t0 = time.perf_counter()
-    base = {x: render_pulse_derivative(scene, params, keys, spp=spp, seed=seed, pulse=x, integrator=integ)
+    base = {x: Anchor(*render_pulse_derivative(scene, params, keys, spp=spp, seed=seed, pulse=x, integrator=integ))
             for x in anchors}
     arr = np.array(anchors)
     for p in pulse.value:
         x = float(arr[np.argmin(np.abs(arr - p))])
-        synthesize_frame(*base[x], p - x)
+        base[x].frame(p - x)
     t_fast_render = time.perf_counter() - t0
     drives = [PulseDrive(k) for k in keys]
     times = []
@@ -74,6 +75,24 @@ def render_only(mi, scene, pulse, anchors, spp: int, seed: int, exact_frames: in
         np.array(integ.render(scene, seed=seed, spp=spp))
         times.append(time.perf_counter() - t1)
     return t_compile, t_fast_render, float(np.median(times[1:])) * len(pulse.value)
+
+
+def write_floor(seq: Path, out: Path, n: int) -> float:
+    """Seconds to write ``n`` copies of the fast path's frame 0 (its channels and header, its compression) on the
+    sequence's writer threads, nothing else running: what the file system charges for ``n`` frames."""
+    from skinrender.io.exr import read_exr, write_exr
+    from skinrender.io.writer import WriterPool
+    from skinrender.render.sequence import DEFAULT_COMPRESSION
+
+    ch, attrs = read_exr(seq / "frame_00000.exr")
+    out.mkdir()
+    t0 = time.perf_counter()
+    with WriterPool() as pool:
+        for i in range(n):
+            pool.submit(i, functools.partial(write_exr, compression=DEFAULT_COMPRESSION["fast"]),
+                        out / f"frame_{i:05d}.exr", ch, attrs)
+        pool.drain()
+    return time.perf_counter() - t0
 
 
 def end_to_end(scene, pulse, anchors, spp: int, seed: int, exact_frames: int) -> dict:
@@ -100,9 +119,10 @@ def end_to_end(scene, pulse, anchors, spp: int, seed: int, exact_frames: int) ->
 
         fast = _frames(tmp / "fast", idx)
         exact = _frames(tmp / "exact", range(1, len(idx) + 1))
+        t_files = write_floor(tmp / "fast", tmp / "floor", n)
     vals = pulse.value[idx]
     change = np.abs(exact[np.argmax(vals)] - exact[np.argmin(vals)]).mean()
-    return {"t_fast": t_fast, "per_frame": per_frame, "t_exact": per_frame * n, "n_checked": len(idx),
+    return {"t_fast": t_fast, "t_files": t_files, "per_frame": per_frame, "t_exact": per_frame * n, "n_checked": len(idx),
             "err": np.abs(fast - exact).mean() / change, "rel_change": change / exact.mean()}
 
 
@@ -142,7 +162,12 @@ def main(argv=None) -> int:
           f"speed-up {t_exact_render / t_fast_render:.1f}x (goal >= 50x)")
     print(f"end to end with EXR + sidecar writing (render_sequence; every frame extrapolated from {e['n_checked']}):")
     print(f"  fast path {e['t_fast']:7.2f} s ({1e3 * e['t_fast'] / a.frames:.1f} ms/frame) | every frame "
-          f"{e['t_exact']:7.2f} s ({1e3 * e['per_frame']:.1f} ms/frame) | speed-up {e['t_exact'] / e['t_fast']:.1f}x")
+          f"{e['t_exact']:7.2f} s ({1e3 * e['per_frame']:.1f} ms/frame) | speed-up {e['t_exact'] / e['t_fast']:.1f}x "
+          "(goal >= 40x)")
+    floor = t_fast_render + e["t_files"]
+    print(f"  the files alone: {a.frames} such EXR frames written by the writer threads, nothing else running, "
+          f"{e['t_files']:.2f} s; fast rendering + that = {floor:.2f} s, a speed-up of at most "
+          f"{e['t_exact'] / floor:.1f}x on this file system")
     print(f"fast-path error / pulse-induced change: {100 * e['err']:.2f} % (goal <= 2 %); "
           f"pulse-induced change = {100 * e['rel_change']:.3f} % of the mean pixel value")
     return 0

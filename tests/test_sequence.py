@@ -447,3 +447,27 @@ def test_sequence_input_errors(mi, tmp_path):
         render_sequence(scene, tmp_path / "a", sine(2), spp=4, keys=["ball.bsdf.nothing"])
     with pytest.raises(SkinrenderError, match="does not exist"):
         render_sequence(scene, tmp_path / "no" / "dir", sine(2), spp=4, keys=DRIVE)
+
+
+@pytest.mark.parametrize("mode", ["fast", "exact"])
+def test_render_images_gives_the_frames_a_sequence_writes(mi, tmp_path, mode):
+    """skinrender.render.sequence.render_images: the same frames as render_sequence, in memory, nothing written."""
+    from skinrender.render.sequence import render_images, render_sequence
+
+    pulse = sine(5)
+    render_sequence(diffuse_scene(mi), tmp_path / "seq", pulse, spp=4, seed=2, mode=mode, keys=DRIVE, progress=False)
+    got = list(render_images(diffuse_scene(mi), pulse, spp=4, seed=2, mode=mode, keys=DRIVE))
+    assert [n for n, _ in got] == list(range(5)) and sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
+    np.testing.assert_allclose(np.stack([img for _, img in got]), frames(tmp_path / "seq", 5), rtol=1e-6, atol=1e-7)
+
+
+def test_a_prepared_anchor_synthesises_the_same_frames():
+    from skinrender.render.sequence import Anchor, synthesize_frame
+
+    rng = np.random.default_rng(4)
+    I_a = rng.uniform(0, 1, (6, 5, 3))
+    I_a[0, 0] = 0.0                                   # background: the linear form
+    G_a = -rng.uniform(0, 0.05, I_a.shape)
+    a = Anchor(I_a, G_a)
+    for dp in (-2.5, 0.0, 0.7, 3.0):
+        np.testing.assert_allclose(a.frame(dp), synthesize_frame(I_a, G_a, dp), rtol=2e-6, atol=1e-7)

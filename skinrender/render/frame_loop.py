@@ -59,7 +59,7 @@ class FrameRun:
     aovs: tuple
     static: dict = field(default_factory=dict)
     blood_lin: dict = field(default_factory=dict)
-    anchor_imgs: dict = field(default_factory=dict)
+    anchor_imgs: dict = field(default_factory=dict)      # {a: skinrender.render.sequence.Anchor}
     motion: Any = None                  # skinrender.render.rigid.RigidMotion or None
     poser: Any = None                   # its PoseSetter
     aux: tuple | None = None            # (albedo, normal) of the still scene, when a denoiser needs them
@@ -73,15 +73,13 @@ class FrameRun:
 
     def image(self, p: float) -> np.ndarray:
         """Linear sRGB at pulse ``p``: rendered (exact) or synthesised from the nearest anchor (fast)."""
-        from skinrender.render.sequence import set_pulse, synthesize_frame
+        from skinrender.render.sequence import set_pulse
 
         if self.mode == "exact":
             set_pulse(self.mi, self.dr, self.params, self.drives, p)
             return np.array(self.integrator.render(self.scene, seed=self.seed, spp=self.spp), np.float32)[..., :3]
-        anchors = np.array(list(self.anchor_imgs))
-        a = float(anchors[np.argmin(np.abs(anchors - p))])
-        I_a, G_a = self.anchor_imgs[a]
-        return synthesize_frame(I_a, G_a, p - a).astype(np.float32)[..., :3]
+        a = min(self.anchor_imgs, key=lambda x: abs(x - p))
+        return self.anchor_imgs[a].frame(p - a)[..., :3]
 
     def at_pose(self, n: int) -> tuple | None:
         """Put a moving mesh at frame ``n``'s pose, with its AOVs; the (albedo, normal) images of frame ``n``."""

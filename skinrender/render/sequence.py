@@ -84,9 +84,9 @@ from skinrender.render.frame_loop import FrameRun, render_frames
 from skinrender.render.integrator import set_opaque
 
 __all__ = [
-    "PulseDrive", "render_sequence", "synthesize_frame", "AOV_NAMES", "SIDECAR", "frame_name",
+    "PulseDrive", "render_sequence", "synthesize_frame", "Anchor", "AOV_NAMES", "SIDECAR", "frame_name",
     "find_pulse_keys", "SEQUENCE_FORMAT", "pulse_drives", "set_pulse", "sequence_integrator", "render_aovs",
-    "render_at_pulses", "check_sequence_folder", "sequence_output",
+    "render_at_pulses", "check_sequence_folder", "sequence_output", "render_images", "DEFAULT_COMPRESSION",
 ]
 
 #: AOVs :func:`render_sequence` can add to each frame.
@@ -148,6 +148,25 @@ def pulse_drives(keys: Iterable) -> list[PulseDrive]:
 def find_pulse_keys(params) -> list[str]:
     """The traversed parameter keys that end in ``.pulse`` (skin BSDFs)."""
     return sorted(k for k in params.keys() if k == "pulse" or k.endswith(".pulse"))
+
+
+class Anchor:
+    """One fast-path anchor prepared once for :meth:`frame`: the float32 arrays :func:`synthesize_frame` would
+    recompute for every frame (``G_a / I_a`` and where it applies), so a frame costs one ``exp`` and two products."""
+
+    def __init__(self, I_a: np.ndarray, G_a: np.ndarray):
+        I_a, G_a = np.asarray(I_a, np.float32), np.asarray(G_a, np.float32)
+        self.ok = I_a > I0_FLOOR
+        self.I_a, self.G_a = I_a, G_a
+        self.ratio = np.divide(G_a, I_a, out=np.zeros_like(I_a), where=self.ok)
+
+    def frame(self, dp: float) -> np.ndarray:
+        """:func:`synthesize_frame` ``(I_a, G_a, dp)`` in float32."""
+        dp = np.float32(dp)
+        out = self.I_a * np.exp(dp * self.ratio)
+        if not self.ok.all():
+            out = np.where(self.ok, out, self.I_a + dp * self.G_a)
+        return out
 
 
 def synthesize_frame(I_a: np.ndarray, G_a: np.ndarray, dp: float) -> np.ndarray:
@@ -491,13 +510,13 @@ def _scene_drives(params, keys) -> list[PulseDrive]:
     return drives
 
 
-def _anchor_renders(run, anchors: Sequence[float]) -> dict[float, tuple[np.ndarray, np.ndarray]]:
-    """``{a: (I_a, G_a)}``: same-seed primal and pulse derivative at every anchor (fast mode)."""
+def _anchor_renders(run, anchors: Sequence[float]) -> dict[float, Anchor]:
+    """``{a: Anchor(I_a, G_a)}``: same-seed primal and pulse derivative at every anchor (fast mode)."""
     from skinrender.render.integrator import render_pulse_derivative
 
     drive = [(d.key, d.base, d.slope) for d in run.drives]
-    return {a: render_pulse_derivative(run.scene, run.params, drive, spp=run.spp, seed=run.seed, pulse=a,
-                                       integrator=run.integrator) for a in anchors}
+    return {a: Anchor(*render_pulse_derivative(run.scene, run.params, drive, spp=run.spp, seed=run.seed, pulse=a,
+                                               integrator=run.integrator)) for a in anchors}
 
 
 def render_sequence(
@@ -559,6 +578,36 @@ def render_sequence(
                                 overwrite=overwrite, variant=variant, scene_overrides=scene_overrides,
                                 extra_parameters=extra_parameters, on_frame=on_frame,
                                 output=_Output(motion, denoise, sink, sink_denoised, compression, workers))
+
+
+def render_images(scene_or_path, pulse, *, spp: int, seed: int = 0, mode: str = "fast", keys: Sequence | None = None,
+                  anchors: Sequence[float] = (0.0,), variant: str | None = None,
+                  scene_overrides: Mapping[str, Any] | None = None, motion=None, denoise: bool = False):
+    """The frames :func:`render_sequence` makes, written nowhere: yields ``(index, image)`` in order, ``image`` the
+    (H, W, 3) float32 linear sRGB frame (denoised with ``denoise``), from the same renders, anchors, poses and
+    denoiser as a sequence with the same arguments.  For frames wanted in memory (a training pipeline that makes
+    its clips on the fly) and for timing rendering alone (``benchmarks/bench_avatar.py``)."""
+    from skinrender.render.backend import mitsuba
+
+    anchors = _checked_request(mode, spp, (), anchors)
+    t_s, values, _ = _pulse_arrays(pulse)
+    motion = _checked_motion(motion, mode, t_s.size)
+    mi = mitsuba(variant)
+    import drjit as dr
+
+    scene, _, _ = _open_scene(scene_or_path, variant, dict(scene_overrides or {}))
+    check_sequence_size(*_film_size(scene), int(spp), len(anchors) if mode == "fast" else 0)
+    params = mi.traverse(scene)
+    integrator, _ = sequence_integrator(scene)
+    output = _Output(motion, bool(denoise), None, False, "none", 1)
+    run = _frame_run(mi, dr, scene, params, _scene_drives(params, keys), integrator, mode, spp, seed, "", (), output)
+    if mode == "fast":
+        run.anchor_imgs = _anchor_renders(run, anchors)
+    run.denoiser = _denoiser(run, values) if denoise else None
+    for n, p in enumerate(values):
+        aux = run.at_pose(n)
+        img = run.image(float(p))
+        yield n, (run.denoiser(n, img, aux) if denoise else img)
 
 
 @contextlib.contextmanager
