@@ -3,6 +3,7 @@
 #   - Debian's libllvm19 (Mitsuba's LLVM backend crashes with the default libLLVM 15:
 #     'LLVM ERROR: Cannot select ... fminimum'); skinrender finds it by itself at run time;
 #   - Debian's strace, which the no-network test uses;
+#   - Debian's chromium, in which tests/test_study.py completes the perception-study survey (Playwright);
 #   - a virtual environment .venv with the package and its test extras;
 #   - Systole 0.3.1's data files only (no dependencies): scripts/fit_pulse_template.py and its test
 #     read the pulse-oximeter recording the committed pulse template is fitted to;
@@ -21,6 +22,9 @@ if ! ls /usr/lib/*/libLLVM*19* >/dev/null 2>&1 && ! ls /usr/lib/llvm-19/lib/libL
 fi
 # strace: tests/test_offline.py watches the system calls of face detection and the observer for network access.
 command -v strace >/dev/null 2>&1 || APT+=(strace)
+# chromium: tests/test_study.py completes the perception-study survey in Debian's headless Chromium through
+# Playwright (the playwright package drives the system browser; its own browser download is never used).
+command -v chromium >/dev/null 2>&1 || APT+=(chromium)
 if [ ${#APT[@]} -gt 0 ]; then
   echo "setup: installing ${APT[*]} (Debian)"
   $SUDO apt-get update -q

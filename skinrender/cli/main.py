@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     from skinrender.cli.photo import add_photo_parsers
     from skinrender.cli.render import add_render_parser
     from skinrender.cli.spectrum import add_spectrum_parsers
+    from skinrender.cli.study import add_study_parsers
     from skinrender.cli.weights import add_weights_parsers
 
     ap = OneLineParser(
@@ -55,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_avatar_parsers(sub)
     add_render_parser(sub)
     add_spectrum_parsers(sub)
+    add_study_parsers(sub)
     return ap
 
 

@@ -1,0 +1,215 @@
+"""``skinrender study build FACES... -o STUDY/``: the stimuli, trial lists, answer key and survey of a study.
+
+Every face (a photo, a video, or an avatar bundle) gets the clips of each experiment
+(:mod:`skinrender.study.trials`), rendered by :func:`skinrender.post.stimuli.write_stimuli` (which runs
+``animate``) as lossless 16-bit masters with their ground-truth sidecars.  An avatar bundle is first rendered
+without a pulse (:func:`skinrender.avatar.render.render_avatar` with amplitude 0, its lossless preview), and the
+conditions are then added to that clip, as the paper post-processed its rendered avatars (McDuff & Nowara 2021,
+Sec. "Experiments": synthetic avatars from 3-D scans and photos, both animated by the same technique).  Each master is
+encoded for the browser (:mod:`skinrender.study.encode`).
+
+Skin-type variants of a scan avatar (its melanin map scaled to Fitzpatrick types I-VI; the paper chose faces of
+diverse skin tones) are **not built yet** (:data:`SKIN_TYPES_NOTE`): derive one bundle per type and give them as faces.
+
+``STUDY/``:
+
+* ``site/``: what participants get, and all of it (host it anywhere): ``index.html``, ``study.js``,
+  ``study.css``, ``vendor/`` (jsPsych), ``stimuli/<id>.webm`` named by opaque ids, ``trials.json`` (the trial
+  lists, which name stimuli by id only);
+* ``private/``: never served: ``answer_key.json`` (id -> face, experiment, condition, heart rate), the masters
+  with their sidecars (``masters/<face>/<experiment>/``), each web clip's loss sidecar (``stimuli/<id>.json``),
+  avatar renders (``renders/<face>/``);
+* ``study.json``: the build's record; ``results/`` is made by ``study serve`` for the answers it receives.
+"""
+
+from __future__ import annotations
+
+import secrets
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from skinrender.checks import positive_int
+from skinrender.errors import SkinrenderError
+from skinrender.io.atomic import atomic_dir, write_json_atomic
+from skinrender.io.images import IMAGE_SUFFIXES
+from skinrender.io.media import VIDEO_SUFFIXES
+from skinrender.io.outputs import output_lock, prepare_output
+from skinrender.physio.pulse import check_sampling, clip_frame_count
+from skinrender.post.conditions import PAPER_HEART_RATES_BPM
+from skinrender.post.stimuli import check_heart_rates, write_stimuli
+from skinrender.study.encode import WEB_SUFFIX, encode_web_clip
+from skinrender.study.trials import (EXPERIMENT_CONDITIONS, EXPERIMENTS, ITEM_PROMPTS, arousal_condition,
+                                     check_experiments, items_of, target_pair, trial_lists)
+
+__all__ = ["StudyOptions", "build_study", "face_kind", "SKIN_TYPES_NOTE", "STUDY_FORMAT"]
+
+STUDY_FORMAT = "skinrender.study/1"
+
+#: What study.json says about the skin-type variants the issue asked for (module docstring).
+SKIN_TYPES_NOTE = ("skin-type variants of scan avatars (melanin scaled to Fitzpatrick types I-VI) are not built "
+                   "yet; derive one bundle per type (skinrender.avatar.skin_type.derive_skin_type_bundle) and give "
+                   "them as faces (McDuff & Nowara 2021 used faces of types I-VI: 2, 5, 4, 3, 2, 2)")
+
+#: The survey's own files in ``web/`` (the vendored jsPsych is in ``web/vendor/``).
+SITE_FILES = ("index.html", "study.js", "study.css")
+
+@dataclass
+class StudyOptions:
+    """The settings of a build (the command line's options)."""
+
+    experiments: tuple = EXPERIMENTS
+    bpm: float = 72.0                       # the forced-choice and ablation clips' rate (skinrender's default)
+    arousal_bpm: tuple = PAPER_HEART_RATES_BPM   # the paper's arousal rates
+    duration_s: float = 10.0                # the paper's clips: 10 s
+    fps: float = 30.0
+    lists: int = 6                          # 3! orders: complete counterbalancing (skinrender.study.trials)
+    seed: int = 0
+    avatar_resolution: tuple = (256, 256)
+    avatar_spp: int = 64
+
+
+def face_kind(path) -> str:
+    """``photo``, ``video`` or ``bundle`` (``*.json``); a one-line error for anything else."""
+    p = Path(path)
+    if not p.is_file():
+        raise SkinrenderError(f"face '{p}' does not exist" if not p.exists() else f"face '{p}' is not a file")
+    suffix = p.suffix.lower()
+    if suffix in IMAGE_SUFFIXES:
+        return "photo"
+    if suffix in VIDEO_SUFFIXES:
+        return "video"
+    if suffix == ".json":
+        return "bundle"
+    raise SkinrenderError(f"face '{p}' has an unknown type '{suffix}': give photos, videos or avatar bundles "
+                          "(.avatar.json)")
+
+
+def _check(faces, opts: StudyOptions) -> tuple[list, dict]:
+    """Everything checked before any work: the faces, the experiments and every rate against the frame rate."""
+    if not faces:
+        raise SkinrenderError("study build needs at least one face (a photo, a video or an avatar bundle)")
+    kinds = [face_kind(f) for f in faces]
+    resolved = [Path(f).resolve() for f in faces]
+    if len(set(resolved)) != len(resolved):
+        raise SkinrenderError("a face is given twice; give each face once")
+    experiments = check_experiments(opts.experiments)
+    positive_int("--lists", opts.lists)
+    rates = {"forced": check_heart_rates([opts.bpm]), "arousal": tuple(sorted(check_heart_rates(opts.arousal_bpm)))}
+    if "arousal" in experiments and len(rates["arousal"]) != 3:
+        raise SkinrenderError(f"--arousal-bpm takes three heart rates (three clips a trial), e.g. 60,90,120; got "
+                              f"{len(rates['arousal'])}")
+    if any(k != "video" for k in kinds):
+        clip_frame_count(opts.duration_s, opts.fps)
+    for bpm in rates["forced"] + rates["arousal"]:
+        check_sampling(bpm, opts.fps)
+    return kinds, {"experiments": experiments, **rates}
+
+
+def _conditions(experiment: str, plan: dict) -> tuple:
+    return (tuple(arousal_condition(b) for b in plan["arousal"]) if experiment == "arousal"
+            else EXPERIMENT_CONDITIONS[experiment])
+
+
+def _face_source(face: Path, kind: str, face_id: str, private: Path, opts: StudyOptions, progress: bool) -> Path:
+    """The clip the conditions are added to: the face itself, or an avatar bundle rendered without a pulse."""
+    if kind != "bundle":
+        return face
+    from skinrender.avatar.render import render_avatar
+
+    out = private / "renders" / face_id
+    out.parent.mkdir(parents=True, exist_ok=True)
+    render_avatar(face, out, frames=clip_frame_count(opts.duration_s, opts.fps), fps=opts.fps, amplitude=0.0,
+                  resolution=tuple(opts.avatar_resolution), spp=opts.avatar_spp, seed=opts.seed, progress=progress)
+    return out / "preview.mkv"
+
+
+def _face_masters(source: Path, face_id: str, private: Path, plan: dict, opts: StudyOptions, progress: bool):
+    """Yield (experiment, condition, master path, heart rate) of every clip of one face."""
+    for experiment in plan["experiments"]:
+        out = private / "masters" / face_id / experiment
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if experiment == "arousal":
+            index = write_stimuli(source, out, heart_rates_bpm=plan["arousal"], conditions=("proposed",),
+                                  duration_s=opts.duration_s, fps=opts.fps, progress=progress, seed=opts.seed)
+        else:
+            index = write_stimuli(source, out, heart_rates_bpm=plan["forced"], conditions=_conditions(experiment, plan),
+                                  duration_s=opts.duration_s, fps=opts.fps, progress=progress, seed=opts.seed)
+        for clip in index["clips"]:
+            cond = arousal_condition(clip["heart_rate_bpm"]) if experiment == "arousal" else clip["condition"]
+            yield experiment, cond, out / clip["file"], clip["heart_rate_bpm"]
+
+
+def _copy_site(site: Path) -> None:
+    """The survey's files and the vendored jsPsych into ``site``."""
+    web = resources.files("skinrender.study") / "web"
+    for name in SITE_FILES:
+        (site / name).write_bytes((web / name).read_bytes())
+    (site / "vendor").mkdir()
+    for entry in (web / "vendor").iterdir():
+        if entry.is_file():
+            (site / "vendor" / entry.name).write_bytes(entry.read_bytes())
+
+
+def _encode_face(face_id, source, tmp, plan, opts, progress, stimuli, key) -> None:
+    """Render one face's masters, encode them for the web under opaque ids, fill ``stimuli`` and ``key``."""
+    for k, (experiment, cond, master, bpm) in enumerate(_face_masters(source, face_id, tmp / "private", plan,
+                                                                       opts, progress)):
+        sid = secrets.token_hex(6)      # opaque: drawn by the OS, not from the seed, so the public seed hides it
+        side = encode_web_clip(master, tmp / "site" / "stimuli" / f"{sid}{WEB_SUFFIX}", seed=opts.seed + k)
+        write_json_atomic(tmp / "private" / "stimuli" / f"{sid}.json", side)
+        stimuli[(experiment, face_id, cond)] = sid
+        key[sid] = {"file": f"stimuli/{sid}{WEB_SUFFIX}", "face": face_id, "experiment": experiment,
+                    "condition": cond, "heart_rate_bpm": bpm,
+                    "master": master.relative_to(tmp).as_posix(), "loss": side["loss"]}
+
+
+def _design(plan: dict) -> list[dict]:
+    """Each experiment's conditions, items and the pair of its pairwise test."""
+    out = []
+    for e in plan["experiments"]:
+        conds = _conditions(e, plan)
+        target, other = target_pair(e, conds)
+        out.append({"experiment": e, "conditions": list(conds), "items": list(items_of(e)),
+                    "target": target, "comparison": other})
+    return out
+
+
+def _write_tables(tmp: Path, faces, kinds, face_ids, plan, opts, stimuli, key) -> dict:
+    """``trials.json`` (public), ``answer_key.json`` (private) and ``study.json``."""
+    design = _design(plan)
+    lists = trial_lists(stimuli, face_ids, [(d["experiment"], tuple(d["conditions"])) for d in design],
+                        n_lists=opts.lists, seed=opts.seed)
+    study_id = secrets.token_hex(8)
+    public = {"format": STUDY_FORMAT, "study_id": study_id, "completion_code": secrets.token_hex(4).upper(),
+              "prompts": ITEM_PROMPTS, "experiments": [e for e in plan["experiments"]],
+              "stimuli": sorted(v["file"] for v in key.values()), "lists": lists}
+    write_json_atomic(tmp / "site" / "trials.json", public)
+    faces_key = {fid: {"input": Path(f).name, "kind": k} for fid, f, k in zip(face_ids, faces, kinds)}
+    write_json_atomic(tmp / "private" / "answer_key.json", {"format": STUDY_FORMAT, "study_id": study_id,
+                                                           "design": design, "faces": faces_key, "stimuli": key})
+    record = {"format": STUDY_FORMAT, "study_id": study_id, "faces": faces_key, "design": design,
+              "settings": {**vars(opts), "experiments": list(plan["experiments"])}, "n_lists": opts.lists,
+              "n_stimuli": len(key), "skin_types": SKIN_TYPES_NOTE, "site": "site/", "answer_key": "private/answer_key.json"}
+    write_json_atomic(tmp / "study.json", record)
+    return record
+
+
+def build_study(faces, out_dir, opts: StudyOptions | None = None, *, overwrite: bool = False,
+                progress: bool = True) -> dict:
+    """Build the study folder ``out_dir`` (module docstring); returns the ``study.json`` record."""
+    opts = opts or StudyOptions()
+    out_dir = prepare_output(out_dir, overwrite=overwrite, inputs=faces, what="study folder")
+    kinds, plan = _check(faces, opts)
+    face_ids = [f"f{i + 1:02d}" for i in range(len(faces))]
+    stimuli, key = {}, {}
+    with output_lock(out_dir), atomic_dir(out_dir, overwrite=overwrite) as tmp:
+        for sub in ("site/stimuli", "private/stimuli"):
+            (tmp / sub).mkdir(parents=True)
+        for face, kind, fid in zip(faces, kinds, face_ids):
+            source = _face_source(Path(face), kind, fid, tmp / "private", opts, progress)
+            _encode_face(fid, source, tmp, plan, opts, progress, stimuli, key)
+        _copy_site(tmp / "site")
+        record = _write_tables(tmp, faces, kinds, face_ids, plan, opts, stimuli, key)
+    return record
+

@@ -1,0 +1,148 @@
+"""Simulated participants with a chosen effect size, and the number of participants a study needs, by simulation.
+
+**Effect size.**  In each trial the experiment's target condition (:func:`skinrender.study.trials.target_pair`:
+proposed, the colour ablation, the highest rate) is chosen with probability ``p_target`` and each of the two others
+with ``(1 - p_target) / 2``, independently for every item, face and participant (the independence the paper's
+chi-square tests assume, :mod:`skinrender.study.analyze`).  ``p_target = 1/3`` is the null; the paper's overall
+share of the proposed clip was 38.6 % (McDuff & Nowara 2021, Table 1, static avatars).  Cohen's effect size of a
+goodness-of-fit test is ``w = sqrt(sum((p_i - 1/3)^2 / (1/3)))`` (Cohen 1988, "Statistical Power Analysis for the
+Behavioral Sciences", ch. 7), reported with the power.
+
+**Power by simulation.**  With ``n`` participants, ``F`` faces and ``I`` items the overall test of an experiment
+pools ``N = n F I`` selections; under the model above their counts are multinomial (``N``, probabilities), so a
+simulated study is one multinomial draw, tested by the analysis's own chi-square
+(:func:`skinrender.study.analyze.chisquare_rows`).  The power is the share of ``n_sims`` draws with ``p < alpha``;
+:func:`participants_needed` finds the smallest ``n`` whose power reaches the goal (doubling, then bisection).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from skinrender.checks import bounded_float, positive_int
+from skinrender.errors import SkinrenderError
+from skinrender.io.atomic import atomic_dir
+from skinrender.io.outputs import output_lock, prepare_output
+from skinrender.study.analyze import chisquare_rows
+from skinrender.study.results import results_csv
+from skinrender.study.trials import ATTENTION_BLOCK, OPEN_BLOCK, POSITIONS
+
+__all__ = ["PAPER_P_TARGET", "choice_probabilities", "cohens_w", "simulate_participants", "write_simulated",
+           "rejection_rate", "participants_needed"]
+
+#: The proposed clip's overall share in the paper (Table 1, static avatars: 38.6 %).
+PAPER_P_TARGET = 0.386
+
+
+def choice_probabilities(conditions, target: str, p_target: float) -> dict:
+    """Each condition's probability of being chosen (module docstring).
+
+    >>> choice_probabilities(["a", "b", "c"], "b", 0.5)
+    {'a': 0.25, 'b': 0.5, 'c': 0.25}
+    """
+    p_target = bounded_float("--p-target", p_target, 0.0, 1.0, why="a probability")
+    rest = (1.0 - p_target) / (len(conditions) - 1)
+    return {c: p_target if c == target else rest for c in conditions}
+
+
+def cohens_w(probabilities) -> float:
+    """Cohen's w of ``probabilities`` against equal shares (module docstring).
+
+    >>> round(cohens_w([0.5, 0.25, 0.25]), 4)
+    0.3536
+    """
+    p = np.asarray(probabilities, dtype=float)
+    p0 = 1.0 / len(p)
+    return float(np.sqrt(np.sum((p - p0) ** 2 / p0)))
+
+
+def _trial_rows(t: dict, base: dict, probs: dict, key: dict, rng, attention_fail_rate: float) -> list[dict]:
+    """The answers of one simulated participant to one trial."""
+    rows = []
+    for item in t["items"]:
+        if t["block"] == ATTENTION_BLOCK:
+            ok = rng.random() >= attention_fail_rate
+            response = t["expected"] if ok else rng.choice([p for p in POSITIONS if p != t["expected"]])
+        else:
+            w = np.array([probs[t["block"]][key[t["positions"][p]]["condition"]] for p in POSITIONS])
+            response = POSITIONS[rng.choice(len(POSITIONS), p=w / w.sum())]
+        rows.append({**base, "item": item, "response": response, "chosen": t["positions"][response],
+                     "expected": t.get("expected", ""), "rt_ms": int(rng.integers(3000, 20000))})
+    return rows
+
+
+def simulate_participants(study: dict, n_participants: int, *, p_target: float = PAPER_P_TARGET, seed: int = 0,
+                          attention_fail_rate: float = 0.0) -> list[list[dict]]:
+    """Rows (:mod:`skinrender.study.results`) of ``n_participants``; participant ``k`` does list ``k mod n``."""
+    n_participants = positive_int("--participants", n_participants)
+    fail = bounded_float("--attention-fail-rate", attention_fail_rate, 0.0, 1.0, why="a probability")
+    public, key = study["public"], study["key"]["stimuli"]
+    probs = {d["experiment"]: choice_probabilities(d["conditions"], d["target"], p_target)
+             for d in study["key"]["design"]}
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n_participants):
+        li = k % len(public["lists"])
+        pid = f"sim{k + 1:04d}"
+        rows = []
+        trials = public["lists"][li]["trials"]
+        for i, t in enumerate(trials):
+            base = {"study_id": public["study_id"], "participant_id": pid, "list_index": li, "trial_index": i,
+                    "trial_id": t["trial_id"], "block": t["block"], "face": t["face"], **t["positions"]}
+            rows += _trial_rows(t, base, probs, key, rng, fail)
+        rows.append({"study_id": public["study_id"], "participant_id": pid, "list_index": li,
+                     "trial_index": len(trials), "trial_id": OPEN_BLOCK, "block": OPEN_BLOCK, "item": OPEN_BLOCK,
+                     "response": "", "rt_ms": 0})
+        out.append(rows)
+    return out
+
+
+def write_simulated(study_dir, out_dir, n_participants: int, *, p_target: float = PAPER_P_TARGET, seed: int = 0,
+                    attention_fail_rate: float = 0.0, overwrite: bool = False) -> list[Path]:
+    """One CSV per simulated participant in the folder ``out_dir``; returns their paths."""
+    from skinrender.study.analyze import load_study
+
+    out_dir = prepare_output(out_dir, overwrite=overwrite, inputs=[study_dir], what="results folder")
+    study = load_study(study_dir)
+    people = simulate_participants(study, n_participants, p_target=p_target, seed=seed,
+                                   attention_fail_rate=attention_fail_rate)
+    with output_lock(out_dir), atomic_dir(out_dir, overwrite=overwrite) as tmp:
+        for rows in people:
+            (tmp / f"{rows[0]['participant_id']}.csv").write_text(results_csv(rows), encoding="utf-8")
+    return [out_dir / f"{rows[0]['participant_id']}.csv" for rows in people]
+
+
+def rejection_rate(n_participants: int, n_faces: int, n_items: int, probabilities, *, alpha: float = 0.05,
+                   n_sims: int = 2000, seed: int = 0) -> float:
+    """The share of ``n_sims`` simulated studies whose overall chi-square has ``p < alpha`` (module docstring):
+    the power, or under equal probabilities the false-positive rate."""
+    n = positive_int("--participants", n_participants) * positive_int("faces", n_faces) * positive_int("items", n_items)
+    p = np.asarray(probabilities, dtype=float)
+    counts = np.random.default_rng(seed).multinomial(n, p / p.sum(), size=positive_int("--sims", n_sims))
+    _, pvals = chisquare_rows(counts)
+    return float(np.mean(pvals < alpha))
+
+
+def participants_needed(n_faces: int, n_items: int, probabilities, *, power: float = 0.8, alpha: float = 0.05,
+                        n_sims: int = 2000, seed: int = 0, max_participants: int = 100_000) -> dict:
+    """The smallest number of participants whose simulated power reaches ``power`` (module docstring)."""
+    power = bounded_float("--power", power, 0.0, 1.0, why="a probability")
+    alpha = bounded_float("--alpha", alpha, 0.0, 1.0, why="a probability")
+
+    def power_at(n: int) -> float:
+        return rejection_rate(n, n_faces, n_items, probabilities, alpha=alpha, n_sims=n_sims, seed=seed + n)
+
+    hi = 1
+    while power_at(hi) < power:
+        hi *= 2
+        if hi > max_participants:
+            raise SkinrenderError(f"more than {max_participants} participants would be needed for power {power:g}: "
+                                  "is the effect (--p-target) at chance?")
+    lo = hi // 2
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if power_at(mid) >= power else (mid, hi)
+    return {"participants": hi, "power": power_at(hi), "alpha": alpha, "n_sims": n_sims,
+            "cohens_w": cohens_w(probabilities), "selections_per_test": hi * n_faces * n_items}
