@@ -35,6 +35,7 @@ class OneLineParser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     from skinrender.cli.avatar import add_avatar_parsers
+    from skinrender.cli.dataset import add_dataset_parsers
     from skinrender.cli.demo import add_demo_parser
     from skinrender.cli.photo import add_photo_parsers
     from skinrender.cli.render import add_render_parser
@@ -57,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_render_parser(sub)
     add_spectrum_parsers(sub)
     add_study_parsers(sub)
+    add_dataset_parsers(sub)
     return ap
 
 

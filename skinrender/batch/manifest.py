@@ -1,0 +1,382 @@
+"""The dataset manifest: sources, axes and their seeded sampling, checked before any work.
+
+A manifest is a YAML (``.yaml``/``.yml``) or JSON (``.json``) file.  It is checked in two steps, and the first
+problem is refused with one line that names its JSON path (``$.axes.heart_rate_bpm.uniform[1]: ...``):
+
+1. **the schema** ``assets_schema/dataset_manifest.schema.json`` (JSON Schema 2020-12, ``jsonschema``): known keys
+   and axes only, types, ranges of the plain numbers;
+2. **the content** (:func:`check_manifest`): every source exists (a photo, or an avatar bundle that validates and
+   has the maps ``render-avatar`` needs), every value an axis can take is one the renderer accepts (the heart rate
+   in 40-180 BPM and below the Nyquist limit of the lowest frame rate with its 2nd harmonic,
+   :func:`skinrender.physio.pulse.check_sampling`; respiration below half the lowest heart rate; HRV within 25 % of
+   the shortest RR interval; presets, conditions, colour modes, resolutions, frame counts).
+
+Axes (:data:`AXES`, each with its default) take a **value** (the same for every clip), ``{choice: [...],
+weights: [...]}`` (drawn per clip), ``{uniform: [lo, hi], decimals: d}`` (numbers, drawn per clip, rounded to ``d``
+decimals, default 2) or ``{grid: [...]}`` (every combination of the grid axes in turn, so that ``clips`` equal to
+a multiple of the number of combinations covers them equally).  Draws are seeded (:mod:`skinrender.batch.plan`).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from skinrender.errors import SkinrenderError
+
+__all__ = ["SCHEMA_FILE", "AXES", "AVATAR_AXES", "PHOTO_AXES", "SKIN_TYPE_AS_IS", "Source", "Manifest",
+           "load_manifest", "check_manifest", "axis_values", "schema_path", "file_sha256"]
+
+SCHEMA_FILE = "dataset_manifest.schema.json"
+#: ``skin_type`` value that keeps the bundle's fitted melanin map unchanged.
+SKIN_TYPE_AS_IS = "as-is"
+
+#: Every axis and its default (the defaults of ``render-avatar`` and ``animate``).
+AXES = {"source": None, "skin_type": SKIN_TYPE_AS_IS, "heart_rate_bpm": 72.0, "hrv_sd_ms": 0.0,
+        "respiration_bpm": None, "rsa_depth": 0.0, "light": "studio", "camera": "front", "motion": "still",
+        "condition": "proposed", "color": None, "resolution": "256x256", "frames": 300, "fps": 30.0, "spp": 64}
+#: Axes that only avatar clips use, and those only photo clips use (the rest apply to both).
+AVATAR_AXES = ("skin_type", "light", "camera", "motion", "spp")
+PHOTO_AXES = ("condition", "color")
+#: Largest side of a clip (px) and largest frame rate and sample count a manifest may ask for.
+MAX_SIDE_PX, MAX_FPS, MAX_SPP = 4096, 240.0, 65536
+
+
+@dataclass(frozen=True)
+class Source:
+    """A source of the manifest, resolved: ``path`` absolute, ``sha256`` of its file(s)."""
+
+    id: str
+    kind: str            # "avatar" | "photo"
+    path: Path
+    sha256: str
+    licence: str | None = None
+    attribution: str | None = None
+
+
+@dataclass
+class Manifest:
+    """A checked manifest (:func:`load_manifest`)."""
+
+    path: Path
+    data: dict
+    sources: dict                     # id -> Source
+    axes: dict                        # name -> sampler {"value"|"choice"|"uniform"|"grid": ..., ...}
+    seed: int
+    clips: int
+    retries: int = 2
+    render: dict = field(default_factory=dict)
+    photo: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return str(self.data.get("name") or self.path.stem)
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 of the manifest's content and its sources' content (the dataset's identity)."""
+        text = json.dumps({"data": self.data, "sources": {k: s.sha256 for k, s in self.sources.items()}},
+                          sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def schema_path() -> Path:
+    """``assets_schema/`` of the source tree (the avatar bundle schema's folder)."""
+    from skinrender.avatar.bundle import schema_path as bundle_schema
+
+    return bundle_schema().parent / SCHEMA_FILE
+
+
+@functools.lru_cache(maxsize=1)
+def _schema() -> dict:
+    return json.loads(schema_path().read_text(encoding="utf-8"))
+
+
+def file_sha256(*paths: Path) -> str:
+    """SHA-256 over the bytes of ``paths`` in order."""
+    h = hashlib.sha256()
+    for p in paths:
+        with open(p, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def _json_path(parts) -> str:
+    out = "$"
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else f".{p}"
+    return out
+
+
+def _read(path: Path) -> object:
+    if not path.is_file():
+        raise SkinrenderError(f"manifest '{path}' does not exist or is not a file")
+    text = path.read_text(encoding="utf-8")
+    if path.suffix.lower() == ".json":
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise SkinrenderError(f"manifest '{path}': not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if path.suffix.lower() not in (".yaml", ".yml"):
+        raise SkinrenderError(f"manifest '{path}': give a .yaml, .yml or .json file")
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise SkinrenderError(f"manifest '{path}': not valid YAML{where}; fix the file") from None
+
+
+def _schema_error(data) -> str | None:
+    """The first schema violation as ``$.path: words``, or None."""
+    from jsonschema import Draft202012Validator
+
+    errors = sorted(Draft202012Validator(_schema()).iter_errors(data), key=lambda e: (len(e.path), list(map(str, e.path))))
+    if not errors:
+        return None
+    e = errors[0]
+    where = _json_path(e.path)
+    if e.validator == "additionalProperties":
+        allowed = sorted(e.schema.get("properties", {}))
+        extra = sorted(set(e.instance) - set(allowed))
+        what = "axis" if where == "$.axes" else "key"
+        return f"{where}.{extra[0]}: unknown {what}; known: {', '.join(allowed)}"
+    if e.validator == "anyOf" and where.startswith("$.axes."):
+        return (f"{where}: give a value, {{choice: [...]}}, {{uniform: [lo, hi]}} or {{grid: [...]}} "
+                f"(got {json.dumps(e.instance)[:80]})")
+    return f"{where}: {e.message}"
+
+
+def load_manifest(path) -> Manifest:
+    """Read and check a manifest (module docstring); raises :class:`SkinrenderError` naming the first problem."""
+    path = Path(path)
+    data = _read(path)
+    why = _schema_error(data)
+    if why:
+        raise SkinrenderError(f"manifest '{path}': {why}")
+    try:
+        return check_manifest(data, path)
+    except SkinrenderError as exc:
+        raise SkinrenderError(f"manifest '{path}': {exc}") from None
+
+
+# --------------------------------------------------------------------------- content checks
+
+def _source(i: int, spec: dict, base: Path) -> Source:
+    where = f"$.sources[{i}].path"
+    p = (base / spec["path"]).resolve()
+    if not p.is_file():
+        raise SkinrenderError(f"{where}: source '{spec['path']}' does not exist (paths are relative to the "
+                              "manifest's folder)")
+    if spec["kind"] == "photo":
+        from skinrender.io.images import IMAGE_SUFFIXES
+
+        if p.suffix.lower() not in IMAGE_SUFFIXES:
+            raise SkinrenderError(f"{where}: a photo source must be an image ({', '.join(sorted(IMAGE_SUFFIXES))})")
+        return Source(spec["id"], "photo", p, file_sha256(p), spec.get("licence"), spec.get("attribution"))
+    from skinrender.avatar.bundle import load_bundle
+    from skinrender.avatar.render import REQUIRED_MAPS
+
+    try:
+        b = load_bundle(p)
+    except SkinrenderError as exc:
+        raise SkinrenderError(f"{where}: {exc}") from None
+    missing = [m for m in REQUIRED_MAPS if m not in b.map_paths]
+    if missing:
+        raise SkinrenderError(f"{where}: bundle has no {', '.join(missing)} map(s); run `skinrender avatar-maps "
+                              f"{spec['path']}` first")
+    files = [p, b.mesh_path, b.texture_path] + [mp for mp, _ in b.map_paths.values()]
+    return Source(spec["id"], "avatar", p, file_sha256(*files), spec.get("licence") or b.data.get("licence"),
+                  spec.get("attribution") or b.data.get("attribution"))
+
+
+def _sampler(spec) -> dict:
+    return spec if isinstance(spec, dict) else {"value": spec}
+
+
+def axis_values(sampler: dict) -> list[tuple[str, object]]:
+    """``(json path suffix, value)`` of every value a sampler can give (for ``uniform``: its two ends)."""
+    for kind in ("choice", "grid", "uniform"):
+        if kind in sampler:
+            return [(f".{kind}[{i}]", v) for i, v in enumerate(sampler[kind])]
+    return [("", sampler["value"])]
+
+
+def _number(value, where: str, lo: float, hi: float, what: str, *, integer: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SkinrenderError(f"{where}: {what} must be a number, got {value!r}")
+    if integer and float(value) != int(value):
+        raise SkinrenderError(f"{where}: {what} must be a whole number, got {value!r}")
+    if not lo <= value <= hi:
+        raise SkinrenderError(f"{where}: {what} {value!r} is outside {lo:g} to {hi:g}")
+    return int(value) if integer else float(value)
+
+
+def _check_value(axis: str, value, where: str, m: dict):
+    """One value of ``axis`` checked and normalised (``m``: ``base`` folder and source ids)."""
+    from skinrender.physio import pulse as P
+
+    if axis == "source":
+        if value not in m["ids"]:
+            raise SkinrenderError(f"{where}: unknown source '{value}'; sources are {', '.join(m['ids'])}")
+        return value
+    if axis == "skin_type":
+        from skinrender.optics.layers import FITZPATRICK_MELANIN
+
+        if value != SKIN_TYPE_AS_IS and value not in FITZPATRICK_MELANIN:
+            raise SkinrenderError(f"{where}: skin type {value!r}: use {', '.join(FITZPATRICK_MELANIN)} or "
+                                  f"'{SKIN_TYPE_AS_IS}'")
+        return value
+    if axis == "heart_rate_bpm":
+        return _number(value, where, P.HR_MIN_BPM, P.HR_MAX_BPM, "heart rate (BPM)")
+    if axis == "hrv_sd_ms":
+        return _number(value, where, 0.0, 1000.0, "HRV (RR standard deviation, ms)")
+    if axis == "respiration_bpm":
+        return None if value is None else _number(value, where, P.RESP_MIN_BPM, P.RESP_MAX_BPM,
+                                                  "respiration rate (breaths/min)")
+    if axis == "rsa_depth":
+        return _number(value, where, 0.0, 0.499, "RSA depth (fractional heart-rate swing, below 0.5)")
+    if axis == "frames":
+        return P.check_frame_count(_number(value, where, 1, P.MAX_FRAMES, "frames", integer=True), where)
+    if axis == "fps":
+        return _number(value, where, 1e-3, MAX_FPS, "frame rate (fps)")
+    if axis == "spp":
+        return _number(value, where, 1, MAX_SPP, "samples per pixel", integer=True)
+    return _check_choice_axis(axis, value, where, m)
+
+
+def _check_choice_axis(axis: str, value, where: str, m: dict):
+    """The axes with names for values: light, camera, motion, condition, color, resolution."""
+    if axis == "motion":
+        from skinrender.batch.motion import check_motion
+
+        return check_motion(value, where, m["base"])
+    if not (isinstance(value, str) or (axis == "color" and value is None)):
+        raise SkinrenderError(f"{where}: {axis} must be a name, got {value!r}")
+    if axis == "light":
+        from skinrender.avatar.render import LIGHT_PRESETS
+
+        if value not in LIGHT_PRESETS:
+            raise SkinrenderError(f"{where}: unknown light preset '{value}'; use {', '.join(LIGHT_PRESETS)}")
+        return value
+    if axis == "camera":
+        from skinrender.avatar.render import CAMERA_PRESETS
+
+        if value in CAMERA_PRESETS:
+            return value
+        p = (m["base"] / value).resolve()
+        if not p.is_file():
+            raise SkinrenderError(f"{where}: camera '{value}' is neither a preset ({', '.join(CAMERA_PRESETS)}) "
+                                  "nor a camera JSON file")
+        return str(p)
+    if axis == "condition":
+        from skinrender.post.conditions import CONDITIONS
+
+        if value not in CONDITIONS:
+            raise SkinrenderError(f"{where}: unknown condition '{value}'; use {', '.join(CONDITIONS)}")
+        return value
+    if axis == "color":
+        return _check_color(value, where)
+    return _check_resolution(value, where)
+
+
+def _check_color(value, where: str):
+    if value is None or value in ("proposed", "red", "physical"):
+        return value
+    from skinrender.post.color import parse_color
+
+    try:
+        parse_color(value)
+    except SkinrenderError as exc:
+        raise SkinrenderError(f"{where}: {exc}") from None
+    return value
+
+
+def _check_resolution(value, where: str) -> str:
+    from skinrender.render.scene import parse_resolution
+
+    try:
+        w, h = parse_resolution(value)
+    except SkinrenderError as exc:
+        raise SkinrenderError(f"{where}: {exc}") from None
+    if not (16 <= w <= MAX_SIDE_PX and 16 <= h <= MAX_SIDE_PX):
+        raise SkinrenderError(f"{where}: resolution {value} must be 16 to {MAX_SIDE_PX} px on each side")
+    return f"{w}x{h}"
+
+
+def _check_axis(axis: str, spec, m: dict) -> dict:
+    """A sampler with every value checked and normalised."""
+    s = dict(_sampler(spec))
+    where = f"$.axes.{axis}"
+    if "uniform" in s:
+        lo, hi = s["uniform"]
+        if axis not in ("heart_rate_bpm", "hrv_sd_ms", "respiration_bpm", "rsa_depth", "fps"):
+            raise SkinrenderError(f"{where}.uniform: {axis} cannot be drawn from a range; use choice or grid")
+        if lo > hi:
+            raise SkinrenderError(f"{where}.uniform: the range [{lo}, {hi}] is empty; give [low, high]")
+    if "weights" in s and (len(s["weights"]) != len(s["choice"]) or not sum(s["weights"]) > 0):
+        raise SkinrenderError(f"{where}.weights: give one non-negative weight per choice, not all zero")
+    key = next(k for k in ("value", "choice", "uniform", "grid") if k in s)
+    s[key] = [_check_value(axis, v, where + suffix, m) for suffix, v in axis_values(s)]
+    if key == "value":
+        s["value"] = s["value"][0]
+    return s
+
+
+def _numbers(axes: dict, name: str) -> list:
+    return [v for _, v in axis_values(axes[name]) if v is not None]
+
+
+def _check_together(axes: dict) -> None:
+    """Checks across axes: Nyquist limit, respiration below half the heart rate, HRV bound, RSA needs breathing."""
+    from skinrender.physio.pulse import check_sampling
+
+    hr_hi, hr_lo = max(_numbers(axes, "heart_rate_bpm")), min(_numbers(axes, "heart_rate_bpm"))
+    fps_lo = min(_numbers(axes, "fps"))
+    try:
+        check_sampling(hr_hi, fps_lo, bpm_option="the highest heart rate", fps_source="the lowest fps")
+    except SkinrenderError as exc:
+        raise SkinrenderError(f"$.axes.heart_rate_bpm: impossible rate: {exc}") from None
+    resp = _numbers(axes, "respiration_bpm")
+    if resp and max(resp) >= hr_lo / 2:
+        raise SkinrenderError(f"$.axes.respiration_bpm: {max(resp):g} breaths/min must stay below half the lowest "
+                              f"heart rate ({hr_lo / 2:g}): beats sample the respiratory modulation")
+    hrv_max = 250.0 * 60.0 / hr_hi      # 25 % of the shortest mean RR interval (skinrender.physio.pulse)
+    if max(_numbers(axes, "hrv_sd_ms")) > hrv_max:
+        raise SkinrenderError(f"$.axes.hrv_sd_ms: {max(_numbers(axes, 'hrv_sd_ms')):g} ms exceeds {hrv_max:.0f} ms, "
+                              f"25 % of the mean RR interval at {hr_hi:g} BPM")
+    if max(_numbers(axes, "rsa_depth")) > 0 and (not resp or None in [v for _, v in
+                                                                     axis_values(axes["respiration_bpm"])]):
+        raise SkinrenderError("$.axes.rsa_depth: respiratory sinus arrhythmia needs a respiration rate on every "
+                              "clip; set $.axes.respiration_bpm")
+
+
+def check_manifest(data: dict, path: Path) -> Manifest:
+    """The content checks (module docstring) of schema-valid ``data`` read from ``path``."""
+    base = path.resolve().parent
+    sources, ids = {}, [s["id"] for s in data["sources"]]
+    for i, spec in enumerate(data["sources"]):
+        if spec["id"] in sources:
+            raise SkinrenderError(f"$.sources[{i}].id: source id '{spec['id']}' is used twice")
+        sources[spec["id"]] = _source(i, spec, base)
+    given = data.get("axes") or {}
+    m = {"base": base, "ids": ids}
+    axes = {name: _check_axis(name, given.get(name, {"grid": ids} if name == "source" else default), m)
+            for name, default in AXES.items()}
+    _check_together(axes)
+    from skinrender.batch.motion import is_moving
+
+    render = {"mode": "fast", "lut": "full", "denoise": True, **(data.get("render") or {})}
+    if render["mode"] == "fast" and any(is_moving(v) for _, v in axis_values(axes["motion"])):
+        raise SkinrenderError("$.render.mode: a moving head is rendered frame by frame (the fast path linearises "
+                              "one pose); set render: {mode: exact}")
+    photo = {"green_pp_percent": None, **(data.get("photo") or {})}
+    return Manifest(path.resolve(), data, sources, axes, int(data["seed"]), int(data["clips"]),
+                    int(data.get("retries", 2)), render, photo)
