@@ -542,3 +542,29 @@ def test_every_study_command_has_help(sub, capsys):
         main(["study", sub, "--help"])
     out = capsys.readouterr().out
     assert e.value.code == 0 and "example:" in out and f"skinrender study {sub}" in out
+
+
+def test_skin_type_variants_of_an_avatar_bundle(tmp_path, astronaut_png):
+    """--skin-types: a bundle becomes one face per type, its melanin median over skin the type's fraction
+    (skinrender.optics.layers.FITZPATRICK_MELANIN, Jacques 1998); photos stay as they are."""
+    from skinrender.avatar.bundle import load_bundle
+    from skinrender.optics.layers import FITZPATRICK_MELANIN
+    from skinrender.study.build import StudyOptions, build_study, skin_type_faces
+    from tests.helpers import make_sphere_bundle
+
+    b = make_sphere_bundle(tmp_path / "sphere")
+    private = tmp_path / "private"
+    entries = skin_type_faces([astronaut_png, b], ["photo", "bundle"], ("II", "V"), private)
+    assert [(e[1], e[2], e[3]) for e in entries] == [("photo", "f01", None), ("bundle", "f02-II", "II"),
+                                                     ("bundle", "f02-V", "V")]
+    assert entries[0][0] == Path(astronaut_png)
+    for path, _, _, t in entries[1:]:
+        d = load_bundle(path)
+        skin = d.load_map("skin_mask") > 0.5
+        assert np.median(d.load_map("melanin")[skin]) == pytest.approx(FITZPATRICK_MELANIN[t], rel=1e-5)
+        assert private / "bundles" in path.parents
+    with pytest.raises(SkinrenderError, match="unknown type"):
+        skin_type_faces([b], ["bundle"], ("VII",), private)
+    with pytest.raises(SkinrenderError, match="give at least one avatar bundle"):
+        build_study([astronaut_png], tmp_path / "s", StudyOptions(skin_types=("II",)), progress=False)
+    assert not (tmp_path / "s").exists()

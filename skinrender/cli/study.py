@@ -17,7 +17,8 @@ def cmd_build(args) -> int:
     opts = StudyOptions(experiments=tuple(args.experiments.split(",")), bpm=args.bpm,
                         arousal_bpm=tuple(number_list("--arousal-bpm", args.arousal_bpm)),
                         duration_s=args.duration, fps=args.fps, lists=args.lists, seed=args.seed,
-                        avatar_resolution=parse_resolution(args.avatar_resolution), avatar_spp=args.avatar_spp)
+                        avatar_resolution=parse_resolution(args.avatar_resolution), avatar_spp=args.avatar_spp,
+                        skin_types=tuple(t.strip() for t in args.skin_types.split(",") if t.strip()))
     rec = build_study(args.faces, args.output, opts, overwrite=args.overwrite, progress=not args.quiet)
     print(f"wrote {args.output}: {len(rec['faces'])} faces, {rec['n_stimuli']} clips, {rec['n_lists']} trial lists "
           f"({', '.join(d['experiment'] for d in rec['design'])}); serve it with 'skinrender study serve "
@@ -110,6 +111,9 @@ def _add_build(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of face orders, attention checks and dither (0)")
     p.add_argument("--avatar-resolution", default="256x256", help="render size of avatar bundles (256x256)")
     p.add_argument("--avatar-spp", type=int, default=64, help="samples per pixel of avatar renders (64)")
+    p.add_argument("--skin-types", default="", metavar="I,III,V",
+                   help="each avatar bundle once per Fitzpatrick type, its melanin map scaled to the type "
+                        "(default: as fitted)")
     add_overwrite(p, "a study folder skinrender wrote (never one holding collected results)")
     add_quiet(p)
     p.set_defaults(func=cmd_build)

@@ -8,8 +8,10 @@ conditions are then added to that clip, as the paper post-processed its rendered
 Sec. "Experiments": synthetic avatars from 3-D scans and photos, both animated by the same technique).  Each master is
 encoded for the browser (:mod:`skinrender.study.encode`).
 
-Skin-type variants of a scan avatar (its melanin map scaled to Fitzpatrick types I-VI; the paper chose faces of
-diverse skin tones) are **not built yet** (:data:`SKIN_TYPES_NOTE`): derive one bundle per type and give them as faces.
+**Skin-type variants** (``skin_types``, ``--skin-types I,III,V``): each avatar bundle among the faces becomes one face
+per type, its fitted melanin map scaled to the Fitzpatrick type (:func:`skinrender.avatar.skin_type.derive_skin_type_bundle`,
+Jacques 1998's melanosome fractions), the derived bundles kept in ``private/bundles/``; the paper chose its 18 faces to
+span types I-VI (2, 5, 4, 3, 2, 2 faces).  Photos and videos are used as they are.
 
 ``STUDY/``:
 
@@ -42,14 +44,10 @@ from skinrender.study.encode import WEB_SUFFIX, encode_web_clip
 from skinrender.study.trials import (EXPERIMENT_CONDITIONS, EXPERIMENTS, ITEM_PROMPTS, arousal_condition,
                                      check_experiments, items_of, target_pair, trial_lists)
 
-__all__ = ["StudyOptions", "build_study", "face_kind", "SKIN_TYPES_NOTE", "STUDY_FORMAT"]
+__all__ = ["StudyOptions", "build_study", "face_kind", "skin_type_faces", "STUDY_FORMAT"]
 
 STUDY_FORMAT = "skinrender.study/1"
 
-#: What study.json says about the skin-type variants the issue asked for (module docstring).
-SKIN_TYPES_NOTE = ("skin-type variants of scan avatars (melanin scaled to Fitzpatrick types I-VI) are not built "
-                   "yet; derive one bundle per type (skinrender.avatar.skin_type.derive_skin_type_bundle) and give "
-                   "them as faces (McDuff & Nowara 2021 used faces of types I-VI: 2, 5, 4, 3, 2, 2)")
 
 #: The survey's own files in ``web/`` (the vendored jsPsych is in ``web/vendor/``).
 SITE_FILES = ("index.html", "study.js", "study.css")
@@ -67,6 +65,7 @@ class StudyOptions:
     seed: int = 0
     avatar_resolution: tuple = (256, 256)
     avatar_spp: int = 64
+    skin_types: tuple = ()                  # Fitzpatrick types of every avatar bundle's variants (none: as fitted)
 
 
 def face_kind(path) -> str:
@@ -99,11 +98,38 @@ def _check(faces, opts: StudyOptions) -> tuple[list, dict]:
     if "arousal" in experiments and len(rates["arousal"]) != 3:
         raise SkinrenderError(f"--arousal-bpm takes three heart rates (three clips a trial), e.g. 60,90,120; got "
                               f"{len(rates['arousal'])}")
+    if opts.skin_types and "bundle" not in kinds:
+        raise SkinrenderError("--skin-types scales avatar bundles' melanin maps; give at least one avatar bundle")
+    if len(set(opts.skin_types)) != len(opts.skin_types):
+        raise SkinrenderError("--skin-types names a type twice; give each type once")
     if any(k != "video" for k in kinds):
         clip_frame_count(opts.duration_s, opts.fps)
     for bpm in rates["forced"] + rates["arousal"]:
         check_sampling(bpm, opts.fps)
     return kinds, {"experiments": experiments, **rates}
+
+
+def skin_type_faces(faces, kinds, skin_types, private: Path) -> list[tuple[Path, str, str, str | None]]:
+    """``(path, kind, face id, skin type)`` of every face: an avatar bundle once per type of ``skin_types`` (its
+    derived bundle written into ``private/bundles/``), anything else once, as it is."""
+    from skinrender.avatar.skin_type import derive_skin_type_bundle
+    from skinrender.optics.layers import FITZPATRICK_MELANIN
+
+    bad = [t for t in skin_types if t not in FITZPATRICK_MELANIN]
+    if bad:
+        raise SkinrenderError(f"--skin-types: unknown type(s) {bad}; use {', '.join(FITZPATRICK_MELANIN)}")
+    out = []
+    if skin_types:
+        (private / "bundles").mkdir(parents=True, exist_ok=True)
+    for i, (face, kind) in enumerate(zip(faces, kinds)):
+        fid = f"f{i + 1:02d}"
+        if kind != "bundle" or not skin_types:
+            out.append((Path(face), kind, fid, None))
+            continue
+        for t in skin_types:
+            derived = derive_skin_type_bundle(face, t, private / "bundles" / f"{fid}-{t}")
+            out.append((derived, kind, f"{fid}-{t}", t))
+    return out
 
 
 def _conditions(experiment: str, plan: dict) -> tuple:
@@ -175,8 +201,9 @@ def _design(plan: dict) -> list[dict]:
     return out
 
 
-def _write_tables(tmp: Path, faces, kinds, face_ids, plan, opts, stimuli, key) -> dict:
+def _write_tables(tmp: Path, entries, plan, opts, stimuli, key) -> dict:
     """``trials.json`` (public), ``answer_key.json`` (private) and ``study.json``."""
+    face_ids = [fid for _, _, fid, _ in entries]
     design = _design(plan)
     lists = trial_lists(stimuli, face_ids, [(d["experiment"], tuple(d["conditions"])) for d in design],
                         n_lists=opts.lists, seed=opts.seed)
@@ -185,12 +212,13 @@ def _write_tables(tmp: Path, faces, kinds, face_ids, plan, opts, stimuli, key) -
               "prompts": ITEM_PROMPTS, "experiments": [e for e in plan["experiments"]],
               "stimuli": sorted(v["file"] for v in key.values()), "lists": lists}
     write_json_atomic(tmp / "site" / "trials.json", public)
-    faces_key = {fid: {"input": Path(f).name, "kind": k} for fid, f, k in zip(face_ids, faces, kinds)}
+    faces_key = {fid: {"input": Path(f).name, "kind": k, "skin_type": t} for f, k, fid, t in entries}
     write_json_atomic(tmp / "private" / "answer_key.json", {"format": STUDY_FORMAT, "study_id": study_id,
                                                            "design": design, "faces": faces_key, "stimuli": key})
     record = {"format": STUDY_FORMAT, "study_id": study_id, "faces": faces_key, "design": design,
               "settings": {**vars(opts), "experiments": list(plan["experiments"])}, "n_lists": opts.lists,
-              "n_stimuli": len(key), "skin_types": SKIN_TYPES_NOTE, "site": "site/", "answer_key": "private/answer_key.json"}
+              "n_stimuli": len(key), "skin_types": list(opts.skin_types), "site": "site/",
+              "answer_key": "private/answer_key.json"}
     write_json_atomic(tmp / "study.json", record)
     return record
 
@@ -201,15 +229,15 @@ def build_study(faces, out_dir, opts: StudyOptions | None = None, *, overwrite: 
     opts = opts or StudyOptions()
     out_dir = prepare_output(out_dir, overwrite=overwrite, inputs=faces, what="study folder")
     kinds, plan = _check(faces, opts)
-    face_ids = [f"f{i + 1:02d}" for i in range(len(faces))]
     stimuli, key = {}, {}
     with output_lock(out_dir), atomic_dir(out_dir, overwrite=overwrite) as tmp:
         for sub in ("site/stimuli", "private/stimuli"):
             (tmp / sub).mkdir(parents=True)
-        for face, kind, fid in zip(faces, kinds, face_ids):
-            source = _face_source(Path(face), kind, fid, tmp / "private", opts, progress)
+        entries = skin_type_faces(faces, kinds, tuple(opts.skin_types), tmp / "private")
+        for face, kind, fid, _ in entries:
+            source = _face_source(face, kind, fid, tmp / "private", opts, progress)
             _encode_face(fid, source, tmp, plan, opts, progress, stimuli, key)
         _copy_site(tmp / "site")
-        record = _write_tables(tmp, faces, kinds, face_ids, plan, opts, stimuli, key)
+        record = _write_tables(tmp, entries, plan, opts, stimuli, key)
     return record
 
