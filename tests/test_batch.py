@@ -458,3 +458,28 @@ def test_ctrl_c_keeps_finished_clips_leaves_no_partial_and_resumes(sources, rate
         assert (out / f"ubfc-rppg/subject{sub}/vid.avi").is_file()
     report = build_dataset(p, out, fmt="ubfc-rppg", workers=1, progress=False)
     assert (report["skipped"], report["made"], report["failed"]) == (len(done), 6 - len(done), 0), report
+
+
+def test_a_moving_head_clip_carries_its_poses(sources, rates, tmp_path):
+    """The motion axis reaches render-avatar: a nodding head's clip is rendered frame by frame and its native
+    sequence holds the pose per frame (skinrender.avatar.motion), in the EXR headers and sequence.json."""
+    from skinrender.batch.build import prepare_bundles
+    from skinrender.batch.clip import clip_dir, make_clip
+    from skinrender.batch.manifest import load_manifest
+    from skinrender.batch.plan import plan_clips
+    from skinrender.io.exr import read_exr
+
+    m = _manifest(sources, rates, clips=1, render={"lut": "fast", "mode": "exact"})
+    m["sources"] = m["sources"][:1]
+    m["axes"].update(skin_type="as-is", motion="nod", frames=6, resolution="32x32", spp=2)
+    clips = plan_clips(load_manifest(_write(sources, "moving.json", m)))
+    prepare_bundles(load_manifest(sources / "moving.json"), clips, tmp_path)
+    (tmp_path / "clips").mkdir()                  # as build_dataset lays the folder out before the tasks run
+    r = make_clip(clips[0], str(tmp_path), "native")
+    assert r["status"] == "made"
+    seq = clip_dir(tmp_path, clips[0]) / "sequence"
+    side = json.loads((seq / "sequence.json").read_text())
+    assert side["parameters"]["mode"] == "exact" and side["parameters"]["motion"]["motion"] == "nod"
+    pitch = [p["pitch_deg"] for p in side["parameters"]["motion"]["poses"]]
+    assert pitch[0] == 0 and max(abs(x) for x in pitch) > 1
+    assert read_exr(seq / "frame_00003.exr")[1]["pitch_deg"] == pitch[3]
