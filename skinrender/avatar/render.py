@@ -451,7 +451,8 @@ def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, sp
                                   denoise=denoise_frames,
                                   sink=sink, sink_denoised=denoise, compression=compression,
                                   extra_parameters={"fps": fps, "waveform": str(waveform), "avatar": info})
-        preview_record = sink.finish(_denoised_note(denoise, mode)) if sink else None
+        # the preview shows the EXR frames as written: denoised also when only the frames are
+        preview_record = sink.finish(_denoised_note(denoise or denoise_frames, mode)) if sink else None
     t_end = time.perf_counter()
     record = {"format": "skinrender.avatar_render/1", **info, "fps": fps, "mode": mode, "spp": spp,
               "resolution": [w, h], "n_frames": sidecar["n_frames"], "sequence": "sequence.json",

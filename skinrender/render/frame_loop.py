@@ -122,11 +122,12 @@ def _rgb(channels: Mapping[str, np.ndarray]) -> np.ndarray:
 def frame_job(run: FrameRun, path: Path | None, n: int, channels: dict, attrs: dict, aux, from_disk: bool,
               sink_rgb: np.ndarray | None = None):
     """One frame's work on a writer thread: denoise, write ``path`` (unless the frame is on disk already), and
-    return what the sink prepared (None without a sink).  ``sink_rgb``: the sink's image when already made."""
+    return what the sink prepared (None without a sink).  ``sink_rgb``: the sink's image when already made (frame
+    0's, made for :meth:`FrameSink.start`; with denoised frames it is the denoised frame, not denoised again)."""
     rgb = _rgb(channels)
     if not from_disk:
         if run.denoise_frames:
-            rgb = run.denoiser(n, rgb, aux)
+            rgb = sink_rgb if sink_rgb is not None else run.denoiser(n, rgb, aux)
             channels = {**channels, "R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2]}
         write_exr(path, channels, attrs, compression=run.compression)
     if run.sink is None:
