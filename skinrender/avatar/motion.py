@@ -31,7 +31,8 @@ import numpy as np
 
 from skinrender.errors import SkinrenderError
 
-__all__ = ["MOTION_PRESETS", "POSE_COLUMNS", "pose_table", "pose_matrices", "head_motion", "motion_label"]
+__all__ = ["MOTION_PRESETS", "POSE_COLUMNS", "pose_table", "pose_matrices", "head_motion", "motion_label",
+           "is_moving"]
 
 #: The pose numbers of one frame (degrees and metres, module docstring).
 POSE_COLUMNS = ("yaw_deg", "pitch_deg", "roll_deg", "tx_m", "ty_m", "tz_m")
@@ -125,6 +126,11 @@ def pose_matrices(table: dict[str, np.ndarray], pivot_m) -> np.ndarray:
         out[i, :3, :3] = r
         out[i, :3, 3] = c - r @ c + t
     return out
+
+
+def is_moving(spec) -> bool:
+    """Whether a preset or CSV moves the head (a CSV always counts as moving; ``still`` does not)."""
+    return str(spec) not in MOTION_PRESETS or bool(MOTION_PRESETS[str(spec)])
 
 
 def motion_label(spec) -> str:

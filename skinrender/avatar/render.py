@@ -365,13 +365,13 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
     by mode, :data:`skinrender.render.sequence.DEFAULT_COMPRESSION`).
     """
     from skinrender.avatar.bundle import load_bundle
-    from skinrender.avatar.motion import MOTION_PRESETS, pose_table
+    from skinrender.avatar.motion import is_moving, pose_table
     from skinrender.io.exr import check_compression
     from skinrender.render.sequence import DEFAULT_COMPRESSION, sequence_output
 
     t0 = time.perf_counter()
     bundle = load_bundle(bundle_path)          # refuses an unusable bundle before anything is written
-    moving = str(motion) not in MOTION_PRESETS or bool(MOTION_PRESETS[str(motion)])
+    moving = is_moving(motion)
     mode = ("exact" if moving else "fast") if mode is None else mode
     if mode == "fast" and moving:
         raise SkinrenderError(f"motion '{motion}' moves the head, which the fast path (one pose, linearised) "
@@ -422,7 +422,7 @@ def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, sp
     preview written alongside, ``aovs.exr`` and ``avatar_render.json``, each listed in the folder's manifest."""
     import contextlib
 
-    from skinrender.avatar.motion import head_motion
+    from skinrender.avatar.motion import head_motion, is_moving
     from skinrender.io.atomic import write_json_atomic
     from skinrender.io.exr import read_exr
     from skinrender.io.outputs import record_files
@@ -433,8 +433,9 @@ def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, sp
     w, h = resolution
     overrides, info = avatar_overrides(bundle, out_dir, camera=camera, light=light, spp=spp,
                                        resolution=(w, h), amplitude=amplitude)
-    rigid = head_motion(motion, pulse.t_s, bundle.load_mesh())
-    info["motion"] = {k: v for k, v in rigid.record().items() if k != "poses"}
+    rigid = head_motion(motion, pulse.t_s, bundle.load_mesh()) if is_moving(motion) else None
+    info["motion"] = ({"motion": "still"} if rigid is None else
+                      {k: v for k, v in rigid.record().items() if k != "poses"})
     t_setup = time.perf_counter() - t0
     t1 = time.perf_counter()
     first_frame: list[float] = []
@@ -447,7 +448,7 @@ def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, sp
     with sink or contextlib.nullcontext():
         sidecar = render_sequence(scenes_dir() / TEMPLATE, out_dir, pulse, spp=spp, seed=seed, mode=mode,
                                   aovs=("uv",), variant=variant, scene_overrides=overrides, overwrite=overwrite,
-                                  progress=progress, on_frame=on_frame, motion=None if rigid.still else rigid,
+                                  progress=progress, on_frame=on_frame, motion=rigid,
                                   denoise=denoise_frames,
                                   sink=sink, sink_denoised=denoise, compression=compression,
                                   extra_parameters={"fps": fps, "waveform": str(waveform), "avatar": info})

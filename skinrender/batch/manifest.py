@@ -371,7 +371,7 @@ def check_manifest(data: dict, path: Path) -> Manifest:
     axes = {name: _check_axis(name, given.get(name, {"grid": ids} if name == "source" else default), m)
             for name, default in AXES.items()}
     _check_together(axes)
-    from skinrender.batch.motion import is_moving
+    from skinrender.avatar.motion import is_moving
 
     render = {"mode": "fast", "lut": "full", "denoise": True, **(data.get("render") or {})}
     if render["mode"] == "fast" and any(is_moving(v) for _, v in axis_values(axes["motion"])):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from skinrender.errors import SkinrenderError
 
-__all__ = ["check_motion", "motion_kwargs", "is_moving"]
+__all__ = ["check_motion", "motion_kwargs"]
 
 
 def check_motion(value, where: str, base: Path) -> str:
@@ -29,13 +29,6 @@ def check_motion(value, where: str, base: Path) -> str:
             raise SkinrenderError(f"{where}: motion file '{value}' does not exist")
         return str(p)
     raise SkinrenderError(f"{where}: unknown motion '{value}'; use one of {', '.join(MOTION_PRESETS)} or a CSV path")
-
-
-def is_moving(value: str) -> bool:
-    """Whether a checked motion value moves the head (a CSV always counts as moving)."""
-    from skinrender.avatar.motion import MOTION_PRESETS
-
-    return value not in MOTION_PRESETS or bool(MOTION_PRESETS[value])
 
 
 def motion_kwargs(value: str) -> dict:
