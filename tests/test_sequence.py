@@ -115,12 +115,12 @@ def test_resume_after_interrupt(mi, tmp_path):
         render_sequence(diffuse_scene(mi), out, pulse, spp=4, seed=1, mode="exact", keys=DRIVE, progress=False,
                         on_frame=interrupt)
     side = json.loads((out / "sequence.json").read_text())
-    assert [f["complete"] for f in side["frames"]] == [i <= k for i in range(n)] and not side["complete"]
-    # the writer threads may have finished a frame or two beyond the last recorded one (skinrender.io.writer):
-    # whole files under their final names, recognised on resume by their header
+    # the writer threads may have finished a frame or two beyond the one the loop stopped at (skinrender.io.writer):
+    # whole files under their final names, recorded too (WriterPool.salvaged)
     on_disk = sorted(p.name for p in out.glob("frame_*.exr"))
     j = len(on_disk) - 1
     assert k <= j < k + 1 + DEFAULT_DEPTH and on_disk == [f"frame_{i:05d}.exr" for i in range(j + 1)]
+    assert [f["complete"] for f in side["frames"]] == [i <= j for i in range(n)] and not side["complete"]
     (out / f".frame_{j + 1:05d}.part-deadbeef.exr").write_bytes(b"half a frame from a crash")
     mtimes = {p.name: p.stat().st_mtime_ns for p in out.glob("frame_*.exr")}
 

@@ -87,3 +87,22 @@ def test_ctrl_c_leaves_only_whole_files(tmp_path):
     files = sorted(tmp_path.iterdir())
     assert files and all(p.name.startswith("f") and p.suffix == ".exr" for p in files) and len(files) < 20
     assert all(np.array_equal(read_exr(p)[0]["R"], img["R"]) for p in files)
+
+
+def test_jobs_that_finished_before_an_abort_are_salvaged():
+    """After Ctrl-C, the finished jobs not yet handed back are named (their files are whole and can be recorded)."""
+    release = threading.Event()
+
+    def job(i):
+        if i == 0:
+            release.wait(5)                         # the oldest job holds the others back from finished()
+        return i
+
+    with pytest.raises(KeyboardInterrupt):
+        with WriterPool(workers=3, depth=4) as pool:
+            for i in range(3):
+                pool.submit(i, job, i)
+            time.sleep(0.2)                         # jobs 1 and 2 are done, 0 still runs
+            release.set()
+            raise KeyboardInterrupt
+    assert [k for k, _ in pool.salvaged()] == [0, 1, 2]

@@ -95,8 +95,12 @@ def main(argv=None) -> int:
     debug = os.environ.get(DEBUG_ENV, "") not in ("", "0")
     interrupts.install()          # first: a Ctrl-C while the parser imports the commands is one line too
     try:
-        parser = build_parser()
-        args = parser.parse_args(argv)
+        # held back while the commands' modules import: a KeyboardInterrupt raised inside the import machinery's
+        # own callbacks is printed as "Exception ignored ..." with a traceback and swallowed; here it is raised
+        # once the parser is built, and reported in one line
+        with interrupts.deferred():
+            parser = build_parser()
+            args = parser.parse_args(argv)
     except _UsageError as exc:
         print(f"{exc}", file=sys.stderr)
         return 2

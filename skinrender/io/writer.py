@@ -121,7 +121,8 @@ class WriterPool:
             self._lane_futures.popleft().result()
 
     def abort(self) -> None:
-        """Drop the jobs not started, let the running ones end (their files are atomic)."""
+        """Drop the jobs not started, let the running ones end (their files are atomic); :meth:`salvaged` then
+        names the jobs that finished."""
         for _, fut in self._pending:
             fut.cancel()
         for fut in self._lane_futures:
@@ -129,8 +130,15 @@ class WriterPool:
         with interrupts.deferred():
             self._jobs.shutdown(wait=True, cancel_futures=True)
             self._lane.shutdown(wait=True, cancel_futures=True)
+        self._salvaged = [(k, f.result()) for k, f in self._pending
+                          if f.done() and not f.cancelled() and f.exception() is None]
         self._pending.clear()
         self._lane_futures.clear()
+
+    def salvaged(self) -> list[tuple[Any, Any]]:
+        """After :meth:`abort`: ``(key, result)`` of the jobs that finished but were not handed back (their work is
+        done: a frame written), in submission order; gaps are the jobs dropped or failed."""
+        return list(getattr(self, "_salvaged", []))
 
     def _raise_lane_error(self) -> None:
         while self._lane_futures and self._lane_futures[0].done():

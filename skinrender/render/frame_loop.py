@@ -179,8 +179,9 @@ def render_frames(run: FrameRun, out_dir: Path, sidecar: dict, done: set[int], p
             if on_frame is not None:
                 on_frame(n)
 
+    pool = WriterPool(run.workers, DEFAULT_DEPTH)
     try:
-        with WriterPool(run.workers, DEFAULT_DEPTH) as pool:
+        with pool:
             for n, fr in enumerate(frames):
                 on_disk = n in done
                 if on_disk and run.sink is None:
@@ -202,6 +203,10 @@ def render_frames(run: FrameRun, out_dir: Path, sidecar: dict, done: set[int], p
     finally:
         bar.close()
         with interrupts.deferred():                 # record every finished frame, also on Ctrl-C
+            for n, _ in pool.salvaged():            # written while the loop stopped: whole files, kept
+                done.add(n)
+                frames[n]["complete"] = True
+            sidecar["complete"] = len(done) == len(frames)
             write_json_atomic(out_dir / SIDECAR, sidecar)
             record(done)
 
