@@ -108,11 +108,12 @@ class FrameRun:
             attrs.update({k: float(v) for k, v in self.motion.poses[n].items() if k in POSE_KEYS})
         return attrs
 
-    def sink_rgb(self, n: int, rgb: np.ndarray, aux, from_disk: bool) -> np.ndarray:
-        """What the sink gets of frame ``n``: denoised when it asks (once: frames on disk may already be)."""
-        if not self.sink_denoised or (from_disk and self.denoise_frames):
-            return rgb
-        return self.denoiser(n, rgb, aux)
+    def sink_rgb(self, n: int, written: np.ndarray, aux) -> np.ndarray:
+        """What the sink gets of frame ``n`` from its colour as the EXR file holds it: denoised when the sink asks
+        and the frames are not denoised already."""
+        if not self.sink_denoised or self.denoise_frames:
+            return written
+        return self.denoiser(n, written, aux)
 
 
 def _rgb(channels: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -132,9 +133,7 @@ def frame_job(run: FrameRun, path: Path | None, n: int, channels: dict, attrs: d
         write_exr(path, channels, attrs, compression=run.compression)
     if run.sink is None:
         return None
-    if sink_rgb is None:
-        sink_rgb = rgb if run.denoise_frames else run.sink_rgb(n, rgb, aux, from_disk)
-    return run.sink.prepare(n, sink_rgb, channels)
+    return run.sink.prepare(n, sink_rgb if sink_rgb is not None else run.sink_rgb(n, rgb, aux), channels)
 
 
 def _frame_inputs(run: FrameRun, out_dir: Path, n: int, fr: Mapping, on_disk: bool) -> tuple[dict, Any]:
@@ -162,14 +161,16 @@ def render_frames(run: FrameRun, out_dir: Path, sidecar: dict, done: set[int], p
     bar = tqdm(total=len(frames), initial=len(done), disable=not progress, desc=f"render ({run.mode})", unit="frame")
 
     def finished(results):
+        new = [n for n, _ in results if n not in done]
+        done.update(new)                            # all first: a callback that raises loses none of them
+        for n in new:
+            frames[n]["complete"] = True
+        sidecar["complete"] = len(done) == len(frames)
         for n, prepared in results:
             if run.sink is not None:
                 pool.ordered(run.sink.add, n, prepared)
-            if n in done:
+            if n not in new:
                 continue
-            done.add(n)
-            frames[n]["complete"] = True
-            sidecar["complete"] = len(done) == len(frames)
             now = time.monotonic()
             if run.mode == "exact" or now - state["last"] >= sidecar_interval_s:
                 write_json_atomic(out_dir / SIDECAR, sidecar)
@@ -192,7 +193,7 @@ def render_frames(run: FrameRun, out_dir: Path, sidecar: dict, done: set[int], p
                 state["compute"] += time.perf_counter() - t
                 first = None
                 if run.sink is not None and n == 0:
-                    first = run.sink_rgb(0, _denoised_if_written(run, channels, aux, on_disk), aux, True)
+                    first = run.sink_rgb(0, _denoised_if_written(run, channels, aux, on_disk), aux)
                     run.sink.start(first, channels)
                 finished(pool.submit(n, frame_job, run, out_dir / frame_name(n), n, channels, run.header(n, fr),
                                      aux, on_disk, first))
