@@ -15,21 +15,14 @@ if "SKINRENDER_TEST_KEEP_CACHE" not in os.environ:
 SHARED = REPO.parent / "shared"
 
 
-def pytest_configure(config):
-    """Hypothesis profiles: the quick tier (``-m "not slow"``) draws few examples, the full suite many.
-
-    ``SKINRENDER_FUZZ=quick|full`` overrides the choice. Both are derandomised so that a run is reproducible.
-    """
-    try:
-        from hypothesis import HealthCheck, settings
-    except ImportError:  # pragma: no cover - the test extra is not installed
-        return
-    common = dict(derandomize=True, database=None, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-    settings.register_profile("quick", max_examples=25, **common)
-    settings.register_profile("full", max_examples=200, **common)
-    markexpr = (config.getoption("markexpr", default="") or "").replace(" ", "")
-    default = "quick" if "notslow" in markexpr else "full"
-    settings.load_profile(os.environ.get("SKINRENDER_FUZZ", default))
+# The test tiers by measured cost, the per-run Hypothesis profile and --record-durations (tests/tier_plugin.py).
+from tier_plugin import (  # noqa: E402,F401  (pytest finds hooks by name in a conftest)
+    pytest_addoption,
+    pytest_collection_modifyitems,
+    pytest_configure,
+    pytest_runtest_teardown,
+    pytest_sessionfinish,
+)
 
 
 @pytest.fixture

@@ -134,11 +134,38 @@ def test_fit_script_reproduces_committed_template():
         assert doc["provenance"][key] == committed["provenance"][key]
     assert doc["provenance"]["fit_residual_rms"] == pytest.approx(committed["provenance"]["fit_residual_rms"],
                                                                  abs=1e-4)
-    # byte-exact apart from the recorded library versions
+    # The whole document, apart from the recorded library versions: the same keys and text everywhere, and every
+    # computed float within 1e-4 of the committed one (a refit on another CPU or BLAS kernel moves the last digit
+    # the file records, so no float is compared byte for byte).
     committed_text = (REPO / "skinrender" / "data" / "pulse_template.json").read_text(encoding="utf-8")
     old = json.loads(committed_text)
     old["provenance"]["versions"] = doc["provenance"]["versions"]
-    assert mod.dumps(doc) == mod.dumps(old)
+    _assert_same_document(json.loads(mod.dumps(doc)), old)
+
+
+def _assert_same_document(new, old, where="$"):
+    """``new`` equals ``old`` in structure, keys, text, integers and booleans; floats agree within 1e-4."""
+    if isinstance(old, float) or isinstance(new, float):
+        assert isinstance(new, (int, float)) and not isinstance(new, bool), where
+        assert new == pytest.approx(old, abs=1e-4), where
+    elif isinstance(old, dict):
+        assert isinstance(new, dict) and new.keys() == old.keys(), where
+        for key in old:
+            _assert_same_document(new[key], old[key], f"{where}.{key}")
+    elif isinstance(old, list):
+        assert isinstance(new, list) and len(new) == len(old), where
+        for i, (a, b) in enumerate(zip(new, old)):
+            _assert_same_document(a, b, f"{where}[{i}]")
+    else:
+        assert new == old, where
+
+
+def test_document_comparison_catches_what_it_must():
+    _assert_same_document({"a": [1.0, "x"], "b": 2}, {"a": [1.00005, "x"], "b": 2})
+    for new in ({"a": [1.001, "x"], "b": 2}, {"a": [1.0, "y"], "b": 2}, {"a": [1.0, "x"], "b": 3},
+                {"a": [1.0], "b": 2}, {"a": [1.0, "x"]}):
+        with pytest.raises(AssertionError):
+            _assert_same_document(new, {"a": [1.0, "x"], "b": 2})
 
 
 def test_fit_script_says_how_to_install_the_recording_when_it_is_missing(monkeypatch):

@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Measure every test's cost and write tests/durations.json, which decides the `slow` marker (tests/tier_plugin.py):
+# a test measured at 10 s or more is slow. Run it on a quiet machine after adding or changing expensive tests, and
+# commit the file. Extra arguments go to pytest (a subset updates only the tests it runs).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+exec .venv/bin/python -m pytest -q --record-durations tests/durations.json "$@"
