@@ -10,20 +10,32 @@ Outputs (the pulse is a fraction of one 8-bit code value: the paper's default
 amplitude, gamma = 0.15 in McDuff & Nowara 2021, moves green by about 0.2 code
 values, see :mod:`skinrender.post.compose`):
 
-=================  ============================================  ==========
-output             encoding                                      keeps pulse
-=================  ============================================  ==========
-``*.mkv``/``*.avi``  FFV1, 16-bit RGB (``gbrp16le``), lossless   yes
-``DIR/`` png16     16-bit PNG per frame (default for folders)    yes
-``DIR/`` exr       float32 EXR per frame, *linear* light          yes
-``*.mp4``          H.264 ``libx264rgb`` qp 0: lossless but 8-bit  dithered
-``DIR/`` png8      8-bit PNG                                     dithered
-``*.mp4 --lossy``  H.264 yuv420p crf 18                          damaged
-=================  ============================================  ==========
+=====================  ============================================  ==========
+output                 encoding                                      keeps pulse
+=====================  ============================================  ==========
+``*.mkv``/``*.avi``    FFV1, 8-bit RGB (``bgr0``), lossless          dithered
+``... bit_depth=16``   FFV1, 16-bit RGB (``gbrp16le``), lossless     yes
+``DIR/`` png8 / png16  8- / 16-bit PNG per frame                     dithered / yes
+``DIR/`` exr           float32 EXR per frame, *linear* light          yes
+``*.mp4``              H.264 ``libx264rgb`` qp 0: lossless but 8-bit  dithered
+``*.mp4 --lossy``      H.264 yuv420p crf 18                          damaged
+=====================  ============================================  ==========
 
-8-bit and lossy outputs print a warning and are TPDF-dithered (triangular noise
-of +-1 LSB, seeded), which turns the sub-LSB change into a change of the local
-mean that survives quantisation [Vanderkooy1987]_.
+**Bit depth** (:func:`output_bit_depth`, the one owner of the default): a clip of an 8-bit source (and a rendered
+preview) is 8-bit by default, a clip of a deeper source 16-bit; ``bit_depth=16`` keeps the 16-bit master.
+
+**The 8-bit frames of a clip are its 16-bit master TPDF-dithered** (:func:`dither_to_8bit`, the one dither of the
+package: animate's and the avatar preview's 8-bit outputs, the dataset exports and the study's web clips): each frame
+is rounded to 16 bits (``rint(257 c)``, the master), then triangular noise of +-1 LSB from
+``numpy.random.default_rng(seed)`` (drawn frame after frame) is added and the sum rounded to 8 bits.  The pulse
+survives as a change of the local mean [Vanderkooy1987]_, which any 8-bit reader (OpenCV's ``VideoCapture``, FFmpeg's
+default conversion) reads as it is.  The same master and seed give the same 8-bit frames bit for bit, so an 8-bit
+output written with seed ``s`` equals :func:`eight_bit_clip_frames` of the 16-bit master with seed ``s``.
+
+Why not let the reader convert a 16-bit master: FFmpeg's and OpenCV's conversion from 16 to 8 bits is not a linear
+quantiser for a change below one code value (a sine's 2nd harmonic comes out at about 46 % of the fundamental, issue
+22), and plain rounding removes the pulse entirely.  A 16-bit clip must be decoded at 16 bits
+(:data:`SIXTEEN_BIT_READING`).
 
 .. [Vanderkooy1987] J. Vanderkooy, S. P. Lipshitz, "Dither in digital audio",
    J. Audio Eng. Soc. 35(12), 1987 -- TPDF dither makes the quantisation error
@@ -55,6 +67,13 @@ __all__ = [
     "FrameWriter",
     "LossWarning",
     "quantize",
+    "BIT_DEPTHS",
+    "DITHER_METHOD",
+    "SIXTEEN_BIT_READING",
+    "output_bit_depth",
+    "dither_to_8bit",
+    "eight_bit_frames",
+    "eight_bit_clip_frames",
     "read_video_frames",
     "write_png",
 ]
@@ -239,6 +258,67 @@ def quantize(frame: np.ndarray, bits: int, rng: np.random.Generator | None) -> n
     return out.astype(np.uint16 if bits == 16 else np.uint8)
 
 
+
+#: Bit depths a clip can be written at (:func:`output_bit_depth`).
+BIT_DEPTHS = (8, 16)
+#: The dither of every 8-bit output (module docstring), as the sidecars record it.
+DITHER_METHOD = ("TPDF, +-1 LSB triangular noise (Vanderkooy & Lipshitz 1987) added to the 16-bit master "
+                 "(rint(257 c) / 257), numpy.random.default_rng(seed) drawn frame after frame, rounded to 8 bits "
+                 "(skinrender.io.media.dither_to_8bit)")
+#: How to read a 16-bit clip without the reader's own 16-to-8-bit conversion distorting the pulse.
+SIXTEEN_BIT_READING = ("decode at 16 bits: OpenCV cv2.VideoCapture(path) with cap.set(cv2.CAP_PROP_CONVERT_RGB, 0) "
+                       "(frames come as the raw 16-bit planes), PyAV frame.to_ndarray(format='rgb48le'), FFmpeg "
+                       "-pix_fmt rgb48le, or cv2.imread(png, cv2.IMREAD_UNCHANGED) for png16 frames; an 8-bit "
+                       "decoder's conversion is not linear for sub-code-value changes (a sine pulse gains a 2nd "
+                       "harmonic near half its fundamental)")
+
+
+def output_bit_depth(requested: int | None, source_bits: int = 8) -> int:
+    """The bit depth of a clip: ``requested`` (8 or 16), else 8 for a source of at most 8 bits (photos, 8-bit
+    videos, rendered previews) and 16 for a deeper one.
+
+    >>> output_bit_depth(None, 8), output_bit_depth(None, 16), output_bit_depth(16, 8)
+    (8, 16, 16)
+    """
+    if requested is None:
+        return 8 if source_bits <= 8 else 16
+    if requested not in BIT_DEPTHS:
+        raise SkinrenderError(f"--bit-depth must be 8 or 16, got {requested}")
+    return int(requested)
+
+
+def dither_to_8bit(frame: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Code values (0-255 float) -> the uint8 frame of the clip: the 16-bit master value ``rint(257 c) / 257``
+    TPDF-dithered to 8 bits with ``rng`` (module docstring).
+
+    >>> f = np.full((100, 100, 3), 100.3, np.float32)
+    >>> round(float(dither_to_8bit(f, np.random.default_rng(0)).mean()), 1)
+    100.3
+    """
+    master = quantize(frame, 16, None).astype(np.float32) / np.float32(257.0)
+    return quantize(master, 8, rng)
+
+
+def eight_bit_frames(frames, seed: int) -> Iterator[np.ndarray]:
+    """:func:`dither_to_8bit` of every frame of ``frames`` (code values), ``numpy.random.default_rng(seed)`` drawn
+    frame after frame."""
+    rng = np.random.default_rng(seed)
+    for frame in frames:
+        yield dither_to_8bit(frame, rng)
+
+
+def eight_bit_clip_frames(path, seed: int) -> Iterator[np.ndarray]:
+    """The 8-bit frames (uint8 RGB) of the clip at ``path``: a 16-bit clip dithered with ``seed``
+    (:func:`eight_bit_frames`); an 8-bit clip as stored (it was dithered when written, with its sidecar's
+    ``output.dither.seed``; dithering it again would only add noise)."""
+    path = Path(path)
+    if open_source(path, short_hint="re-encode it").bit_depth > 8:
+        yield from eight_bit_frames(read_video_frames(path), seed)
+        return
+    for frame in read_video_frames(path):
+        yield frame.astype(np.uint8)
+
+
 class FrameWriter:
     """Writes frames to a video file or a frame folder under a temporary name.
 
@@ -246,10 +326,15 @@ class FrameWriter:
     (:func:`skinrender.interrupts.raise_if_interrupted`). A frame folder replaces an existing one only with
     ``overwrite`` and when skinrender wrote it (:func:`skinrender.io.atomic.commit_dir`, which also writes its
     manifest); checking a video file before the work is the caller's (:func:`skinrender.io.outputs.prepare_output`).
+
+    ``bit_depth`` (8 or 16; the caller's policy is :func:`output_bit_depth`): ``.mkv``/``.avi`` FFV1 at that depth
+    and a ``png`` folder of that depth; None keeps the container's or format's own (``.mkv`` 16, ``png16``,
+    ``png8``).  ``.mp4`` is 8-bit and EXR float, whatever is asked for one of them (a contradiction is an error).
+    8-bit frames are :func:`dither_to_8bit` with ``numpy.random.default_rng(seed)``.
     """
 
     def __init__(self, target: Path, *, fps: float, width: int, height: int, frame_format: str = "png16",
-                 lossy: bool = False, seed: int | None = 0, overwrite: bool = False):
+                 lossy: bool = False, seed: int | None = 0, overwrite: bool = False, bit_depth: int | None = None):
         self.target = Path(target)
         self.overwrite = overwrite
         self.fps = fps
@@ -264,27 +349,34 @@ class FrameWriter:
                 f"output '{self.target}': unknown video type '{suffix}'; use .mkv (lossless 16-bit FFV1), "
                 ".mp4 (H.264 qp 0, 8-bit) or a folder name for a frame sequence"
             )
+        if bit_depth is not None and bit_depth not in BIT_DEPTHS:
+            raise SkinrenderError(f"--bit-depth must be 8 or 16, got {bit_depth}")
+        if not self.is_video and frame_format == "png":   # a PNG folder at the asked depth
+            frame_format = "png8" if bit_depth == 8 else "png16"
         self.frame_format = "video" if self.is_video else frame_format
         if self.frame_format not in ("video", "png16", "png8", "exr"):
-            raise SkinrenderError(f"unknown frame format '{frame_format}'; choose png16, png8 or exr")
+            raise SkinrenderError(f"unknown frame format '{frame_format}'; choose png, png16, png8 or exr")
         if self.is_video:
             self.codec = "ffv1" if suffix in (".mkv", ".avi") else ("libx264" if lossy else "libx264rgb")
             if suffix in (".mov", ".webm", ".m4v"):
                 raise SkinrenderError(f"'{suffix}' output is not supported; use .mkv (lossless) or .mp4")
-            if suffix == ".mp4" and not lossy:
-                self.bits = 8
-            elif lossy:
-                self.bits = 8
-            else:
-                self.bits = 16
             if lossy and self.codec == "ffv1":
                 raise SkinrenderError("--lossy applies to .mp4 output only; .mkv is always lossless FFV1")
+            if suffix == ".mp4" and bit_depth == 16:
+                raise SkinrenderError("an .mp4 output is 8-bit (H.264 in RGB); for --bit-depth 16 write .mkv")
+            self.bits = 8 if suffix == ".mp4" else (16 if bit_depth is None else bit_depth)
         else:
             self.codec = None
             self.bits = {"png16": 16, "png8": 8, "exr": 32}[self.frame_format]
+            if bit_depth is not None and self.bits != bit_depth:
+                what = ("EXR frames are linear float: drop --bit-depth" if self.frame_format == "exr" else
+                        f"--frame-format {self.frame_format} is {self.bits}-bit: use --frame-format png, or "
+                        f"--bit-depth {self.bits}")
+                raise SkinrenderError(f"--bit-depth {bit_depth} contradicts the output: {what}")
+        self.seed = seed if seed is not None else 0
         self.dither = self.bits == 8
-        self.rng = np.random.default_rng(seed) if self.dither else None
-        if self.dither or lossy:
+        self.rng = np.random.default_rng(self.seed) if self.dither else None
+        if lossy or (self.dither and bit_depth is None):   # a loss the caller did not choose by bit depth
             what = "a lossy codec, which removes most of a sub-code-value pulse" if lossy else "8 bits per channel"
             warnings.warn(
                 f"output '{self.target}' uses {what}; frames are dithered so the pulse survives on average. "
@@ -311,6 +403,8 @@ class FrameWriter:
                 s.options = {"level": "3", "slicecrc": "1", "slices": "16"}
                 s.thread_type = "AUTO"
                 s.thread_count = 0
+                if self.bits == 8:
+                    s.pix_fmt = "bgr0"       # 8-bit FFV1 in RGB: OpenCV and FFmpeg decode it bit-exactly
             elif self.codec == "libx264rgb":
                 s.pix_fmt = "rgb24"
                 s.options = {"qp": "0", "preset": "veryfast"}
@@ -328,7 +422,7 @@ class FrameWriter:
         if self.is_video:
             import av
 
-            q = quantize(frame, self.bits, self.rng)
+            q = dither_to_8bit(frame, self.rng) if self.dither else quantize(frame, self.bits, None)
             vf = av.VideoFrame.from_ndarray(q, format="rgb48le" if self.bits == 16 else "rgb24")
             for packet in self._stream.encode(vf):
                 self._container.mux(packet)
@@ -340,7 +434,7 @@ class FrameWriter:
                 lin = decode_srgb(np.clip(frame, 0, 255) / np.float32(255.0)).astype(np.float32)
                 write_exr(name, {"R": lin[..., 0], "G": lin[..., 1], "B": lin[..., 2]}, {"frame_index": self.count})
             else:
-                write_png(name, quantize(frame, self.bits, self.rng))
+                write_png(name, dither_to_8bit(frame, self.rng) if self.dither else quantize(frame, self.bits, None))
         self.count += 1
 
     def finish(self) -> Path:
@@ -375,14 +469,27 @@ class FrameWriter:
 
     @property
     def description(self) -> dict:
-        return {
+        """The output's record for a sidecar: encoding, bit depth, the dither and its seed, how to read it."""
+        out = {
             "path": self.target.name,
             "kind": "video" if self.is_video else "frames",
             "codec": self.codec,
             "format": self.frame_format,
+            "pix_fmt": self._pix_fmt(),
             "bits_per_channel": self.bits,
             "dithered": self.dither,
             "lossless": not self.lossy,
             "encoding": "linear" if self.frame_format == "exr" else "sRGB",
         }
+        if self.dither:
+            out["dither"] = {"method": DITHER_METHOD, "seed": self.seed}
+            out["read_with"] = "any 8-bit decoder (cv2.VideoCapture, FFmpeg's default conversion, cv2.imread)"
+        elif self.bits == 16:
+            out["read_with"] = SIXTEEN_BIT_READING
+        return out
+
+    def _pix_fmt(self) -> str | None:
+        if not self.is_video:
+            return None
+        return {"ffv1": "bgr0" if self.bits == 8 else "gbrp16le", "libx264rgb": "rgb24"}.get(self.codec, "yuv420p")
 
