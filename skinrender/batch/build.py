@@ -1,20 +1,24 @@
 """``skinrender dataset build``: the clip plan made on a Dask distributed cluster.
 
-* **Cluster**: a ``LocalCluster`` on this machine by default (``workers`` processes, one thread each, bound to
-  127.0.0.1, no dashboard), or any running Dask scheduler (``scheduler="tcp://HOST:PORT"``: ``dask scheduler`` and
-  ``dask worker ADDRESS --nthreads 1`` started by hand, or SLURM/PBS jobs started by ``dask-jobqueue``; README,
-  "Synthetic datasets").  Workers need skinrender installed and the output folder and sources at the same paths
-  (a shared file system): they write each clip straight into it.
+* **Cluster** (:mod:`skinrender.batch.cluster`): by default a local cluster on this machine (``workers``
+  processes, one thread each, on 127.0.0.1), closed: mutual TLS with credentials made for this build and no HTTP
+  server; or a running Dask scheduler (``scheduler="tls://HOST:PORT"`` with ``tls``, its certificates:
+  ``dask scheduler`` and ``dask worker ADDRESS --nthreads 1`` started by hand with ``--tls-*`` files, or SLURM/PBS
+  jobs started by ``dask-jobqueue``; README, "Synthetic datasets"), reached within a few seconds or refused.
+  Workers need skinrender installed and the output folder and sources at the same paths (a shared file system):
+  they write each clip straight into it.
 * **Tasks**: one per clip, keyed ``clip-KEY-FORMAT`` (:func:`skinrender.batch.plan.clip_key`: the clip's parameters,
-  its source's content and the package version), running :func:`skinrender.batch.clip.make_clip`; the task carries
+  the content of every file it reads and the package version), running :func:`skinrender.batch.clip.make_clip`; the task carries
   the clip's parameters and paths only, never pixels.  A failed task is retried up to the manifest's ``retries``
   (default 2) times, then reported with its error in ``build_report.json``, ``build.log`` and the dataset card's
   ``clips.csv``, and the command fails after the others are done: a clip is never dropped silently.
-* **Resuming**: clips whose completion marker is there are skipped before anything is submitted; a rerun redoes
-  only missing, broken or failed clips (:mod:`skinrender.batch.clip`).
+* **Resuming**: clips whose completion marker is there and whose files match the sizes and SHA-256 it lists are
+  skipped before anything is submitted; a rerun redoes only missing, altered or failed clips
+  (:mod:`skinrender.batch.clip`).
 * **Before any work**: the manifest is checked (:mod:`skinrender.batch.manifest`), and the output: a new folder or
   one this command made from the same manifest, not inside a source's folder, not containing a source; then the
-  output is locked for the run (:func:`skinrender.io.outputs.output_lock`).
+  output is locked for the run (:func:`skinrender.io.outputs.output_lock`) and the cluster started or reached;
+  only then is the output folder made.
 * **Once per dataset** (on the client): each skin type's derived bundle (:mod:`skinrender.avatar.skin_type`) in
   ``DIR/bundles/``, and the look-up table built into the cache if it is missing.
 * **Progress**: a bar on a terminal (tqdm, only when stderr is a TTY) and ``build.log``, one line per finished clip.
@@ -22,6 +26,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import os
@@ -94,24 +99,6 @@ def prepare_bundles(manifest, clips: list[dict], out: Path) -> None:
         c["bundle_path"] = made[key]
 
 
-def _client(scheduler: str | None, workers: int):
-    """``(client, cluster or None, description)``."""
-    from dask.distributed import Client, LocalCluster
-
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="30s")
-        except OSError as exc:
-            raise SkinrenderError(f"cannot reach the Dask scheduler at '{scheduler}' ({exc}); start it with "
-                                  "`dask scheduler` or check the address") from None
-        return client, None, f"scheduler {scheduler}"
-    import logging
-
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=logging.CRITICAL)   # errors: our report
-    return Client(cluster), cluster, f"LocalCluster, {workers} worker process(es)"
-
-
 def _log_line(log, clip: dict, r: dict) -> None:
     t = r.get("seconds") or {}
     when = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
@@ -121,15 +108,39 @@ def _log_line(log, clip: dict, r: dict) -> None:
     log.flush()
 
 
-def _run(clips: list[dict], out: Path, fmt: str, scheduler, workers: int, retries: int, progress: bool) -> tuple:
-    """Submit the clips, collect every result or error; returns (results by key, cluster description)."""
+def failure_text(exc: BaseException) -> str:
+    """A failed task's error as one plain line: a :class:`SkinrenderError`'s message, a dead worker in words, any
+    other error as its type and its text arguments (never a Python repr of a tuple, dict or exception)."""
+    from distributed.scheduler import KilledWorker
+
+    if isinstance(exc, KilledWorker):
+        return "its worker process died while making it (out of memory, or killed); rerun to retry it"
+    text = str(exc) if isinstance(exc, SkinrenderError) else \
+        " ".join(str(a) for a in exc.args if isinstance(a, (str, int, float)))
+    text = " ".join(text.split())[:2000]
+    if isinstance(exc, SkinrenderError):
+        return text or "failed"
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _log_traceback(log, f) -> None:
+    """The worker's traceback of a failed task, as comment lines of ``build.log`` (for a bug report)."""
+    import traceback
+
+    with contextlib.suppress(Exception):
+        for line in traceback.format_tb(f.traceback()):
+            for part in line.rstrip().splitlines():
+                log.write(f"#   {part}\n")
+
+
+def _run(client, clips: list[dict], out: Path, fmt: str, desc: str, retries: int, progress: bool) -> tuple:
+    """Submit the clips, collect every result or error; returns (results by key, interrupted)."""
     from dask.distributed import as_completed
     from tqdm import tqdm
 
     from skinrender.batch.clip import make_clip
 
-    client, cluster, desc = _client(scheduler, workers)
-    results, futures, interrupted = {}, {}, False
+    results, futures = {}, {}
     try:
         with open(out / "build.log", "a", encoding="utf-8") as log:
             log.write(f"# build of {len(clips)} clip(s), format {fmt}, on {desc}\n")
@@ -140,24 +151,19 @@ def _run(clips: list[dict], out: Path, fmt: str, scheduler, workers: int, retrie
             for f in as_completed([f for f, _ in futures.values()]):
                 c = futures[f.key][1]
                 if f.status == "error":
-                    r = {"status": "failed", "error": " ".join(str(f.exception()).split())[:2000]}
+                    r = {"status": "failed", "error": failure_text(f.exception())}
                 else:
                     r = f.result()
                 results[c["key"]] = r
                 _log_line(log, c, r)
+                if f.status == "error":
+                    _log_traceback(log, f)
                 bar.update()
             bar.close()
     except KeyboardInterrupt:
-        interrupted = True
         client.cancel([f for f, _ in futures.values()])
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    if interrupted:
-        _clean_partials(out, clips, fmt)
-        raise Interrupted("finished clips are kept; rerun the same command to make the rest")
-    return results, desc
+        return results, True
+    return results, False
 
 
 def _clean_partials(out: Path, clips: list[dict], fmt: str) -> None:
@@ -192,41 +198,67 @@ def _report(out: Path, clips: list[dict], results: dict, fmt: str, desc: str, se
     return report
 
 
+def _cluster(remote, workers: int):
+    """The context of ``(client, description)``: the running scheduler ``remote`` (``(address, security)``) or a
+    closed local cluster (:mod:`skinrender.batch.cluster`)."""
+    from skinrender.batch.cluster import local_cluster, remote_client
+
+    return remote_client(*remote) if remote else local_cluster(workers)
+
+
+def check_scheduler(scheduler: str | None, tls=None):
+    """``None`` (a local cluster) or ``(address, security)`` of ``--scheduler`` and its TLS files, checked
+    without connecting."""
+    from skinrender.batch.cluster import check_scheduler_address, scheduler_security
+
+    if not scheduler:
+        if tls is not None and any((tls.ca_file, tls.cert, tls.key)):
+            raise SkinrenderError("--tls-ca-file, --tls-cert and --tls-key are for --scheduler; the local cluster "
+                                  "makes its own credentials")
+        return None
+    return check_scheduler_address(scheduler), scheduler_security(tls)
+
+
 def build_dataset(manifest_path, out, *, fmt: str = "native", scheduler: str | None = None,
-                  workers: int | None = None, progress: bool = True) -> dict:
+                  workers: int | None = None, progress: bool = True, tls=None) -> dict:
     """Build the manifest's dataset into ``out`` (module docstring); returns the build report
-    (``made``/``exported``/``skipped``/``failed`` counts, ``failed_clips`` with their errors, timings)."""
+    (``made``/``exported``/``skipped``/``failed`` counts, ``failed_clips`` with their errors, timings).
+    ``tls``: a :class:`skinrender.batch.cluster.TLSFiles` for a ``tls://`` ``scheduler``."""
     from skinrender.batch.clip import clip_done
     from skinrender.batch.exports import FORMATS, write_dataset_card
     from skinrender.batch.manifest import load_manifest
     from skinrender.batch.plan import plan_clips
+    from skinrender.checks import positive_int
     from skinrender.io.atomic import write_json_atomic
     from skinrender.io.outputs import output_lock
 
     if fmt not in FORMATS:
         raise SkinrenderError(f"unknown --format '{fmt}'; choose one of {', '.join(FORMATS)}")
-    workers = default_workers() if workers is None else int(workers)
-    if workers < 1:
-        raise SkinrenderError(f"--workers must be at least 1, got {workers}")
+    workers = default_workers() if workers is None else positive_int("--workers", workers)
+    remote = check_scheduler(scheduler, tls)
     t0 = time.perf_counter()
     manifest = load_manifest(manifest_path)
     out = check_dataset_output(out, manifest)
     clips = plan_clips(manifest)
     with output_lock(out):
-        out.mkdir(exist_ok=True)
-        (out / "clips").mkdir(exist_ok=True)
-        write_json_atomic(out / DATASET_MARKER, {"writer": "skinrender", "digest": manifest.digest,
-                                                 "manifest": manifest.path.name})
-        prepare_bundles(manifest, clips, out)
-        if any(c["kind"] == "avatar" for c in clips) and not scheduler:
+        results = {c["key"]: _skipped(out, c) for c in clips if out.is_dir() and clip_done(out, c, fmt)}
+        todo = [c for c in clips if c["key"] not in results]
+        if any(c["kind"] == "avatar" for c in todo) and not remote:
             from skinrender.optics.lut import default_lut_path, load_lut
 
             load_lut(default_lut_path(fast=manifest.render.get("lut") == "fast"))   # built once, not per worker
-        results = {c["key"]: _skipped(out, c) for c in clips if clip_done(out, c, fmt)}
-        todo = [c for c in clips if c["key"] not in results]
-        desc = "nothing to do"
-        if todo:
-            made, desc = _run(todo, out, fmt, scheduler, min(workers, len(todo)), manifest.retries, progress)
-            results.update(made)
+        # the cluster before the output: an unreachable scheduler leaves nothing behind
+        cluster = _cluster(remote, min(workers, len(todo))) if todo else contextlib.nullcontext((None, None))
+        with cluster as (client, desc):
+            out.mkdir(exist_ok=True)
+            (out / "clips").mkdir(exist_ok=True)
+            write_json_atomic(out / DATASET_MARKER, {"writer": "skinrender", "digest": manifest.digest,
+                                                     "manifest": manifest.path.name})
+            prepare_bundles(manifest, clips, out)
+            made, interrupted = _run(client, todo, out, fmt, desc, manifest.retries, progress) if todo else ({}, False)
+        if interrupted:
+            _clean_partials(out, todo, fmt)
+            raise Interrupted("finished clips are kept; rerun the same command to make the rest")
+        results.update(made)
         write_dataset_card(out, manifest, clips, results, fmt)
-        return _report(out, clips, results, fmt, desc, time.perf_counter() - t0)
+        return _report(out, clips, results, fmt, desc or "nothing to do", time.perf_counter() - t0)

@@ -18,17 +18,20 @@ def cmd_dataset_plan(args) -> int:
     from skinrender.batch.build import default_workers
     from skinrender.batch.manifest import load_manifest
     from skinrender.batch.plan import format_plan, plan_clips
+    from skinrender.checks import positive_int
 
-    workers = args.workers or default_workers()
+    workers = default_workers() if args.workers is None else positive_int("--workers", args.workers)
     print(format_plan(plan_clips(load_manifest(args.manifest)), workers))
     return 0
 
 
 def cmd_dataset_build(args) -> int:
     from skinrender.batch.build import build_dataset
+    from skinrender.batch.cluster import TLSFiles
 
+    tls = TLSFiles(args.tls_ca_file, args.tls_cert, args.tls_key)
     r = build_dataset(args.manifest, args.output, fmt=args.format, scheduler=args.scheduler, workers=args.workers,
-                      progress=args.progress)
+                      progress=args.progress, tls=tls)
     t = r["seconds"]
     print(f"{r['clips']} clips in {args.output} ({r['format']}, {r['cluster']}): {r['made']} made, "
           f"{r['exported']} exported, {r['skipped']} skipped, {r['failed']} failed; {r['seconds_wall']:.1f} s wall "
@@ -63,13 +66,20 @@ def _add_build(sub) -> None:
         "build_report.json and build.log.",
         epilog="examples:\n  skinrender dataset build rppg.yaml -o rppg_set --format ubfc-rppg\n"
                "  skinrender dataset build rppg.yaml -o rppg_set --format scamps --workers 2\n"
-               "  skinrender dataset build rppg.yaml -o $SCRATCH/rppg_set --scheduler tcp://HEAD:8786")
+               "  skinrender dataset build rppg.yaml -o $SCRATCH/rppg_set --scheduler tls://HEAD:8786 \\\n"
+               "      --tls-ca-file ca.pem --tls-cert client.pem --tls-key client.key")
     p.add_argument("manifest", metavar="MANIFEST")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="dataset folder (new, or a previous build)")
     p.add_argument("--format", default="native", choices=["native", "ubfc-rppg", "scamps"],
                    help="export layout (default native)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="a running Dask scheduler (tcp://HOST:PORT); default: a LocalCluster on this machine")
+                   help="a running Dask scheduler started with TLS certificates (tls://HOST:PORT); default: a local "
+                        "cluster on this machine, closed by TLS with credentials made for the build")
+    p.add_argument("--tls-ca-file", default=None, metavar="PEM", help="with --scheduler: the cluster's CA certificate")
+    p.add_argument("--tls-cert", default=None, metavar="PEM", help="with --scheduler: this client's certificate")
+    p.add_argument("--tls-key", default=None, metavar="PEM",
+                   help="with --scheduler: this client's private key (default for all three: Dask's "
+                        "distributed.comm.tls configuration)")
     p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: cores)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.set_defaults(func=cmd_dataset_build)
