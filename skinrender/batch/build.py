@@ -110,27 +110,16 @@ def _log_line(log, clip: dict, r: dict) -> None:
 
 def failure_text(exc: BaseException) -> str:
     """A failed task's error as one plain line: a :class:`SkinrenderError`'s message, a dead worker in words, any
-    other error as its type and its text arguments (never a Python repr of a tuple, dict or exception)."""
+    other error by :func:`skinrender.batch.clip.plain_error` (never a Python repr)."""
     from distributed.scheduler import KilledWorker
+
+    from skinrender.batch.clip import plain_error
 
     if isinstance(exc, KilledWorker):
         return "its worker process died while making it (out of memory, or killed); rerun to retry it"
-    text = str(exc) if isinstance(exc, SkinrenderError) else \
-        " ".join(str(a) for a in exc.args if isinstance(a, (str, int, float)))
-    text = " ".join(text.split())[:2000]
     if isinstance(exc, SkinrenderError):
-        return text or "failed"
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
-def _log_traceback(log, f) -> None:
-    """The worker's traceback of a failed task, as comment lines of ``build.log`` (for a bug report)."""
-    import traceback
-
-    with contextlib.suppress(Exception):
-        for line in traceback.format_tb(f.traceback()):
-            for part in line.rstrip().splitlines():
-                log.write(f"#   {part}\n")
+        return " ".join(str(exc).split())[:2000] or "failed"
+    return plain_error(exc)
 
 
 def _run(client, clips: list[dict], out: Path, fmt: str, desc: str, retries: int, progress: bool) -> tuple:
@@ -156,8 +145,6 @@ def _run(client, clips: list[dict], out: Path, fmt: str, desc: str, retries: int
                     r = f.result()
                 results[c["key"]] = r
                 _log_line(log, c, r)
-                if f.status == "error":
-                    _log_traceback(log, f)
                 bar.update()
             bar.close()
     except KeyboardInterrupt:

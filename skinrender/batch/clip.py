@@ -2,15 +2,17 @@
 
 A clip lives in ``DIR/clips/KEY/`` (``KEY``: :func:`skinrender.batch.plan.clip_key`).  :func:`make_clip`
 
-1. skips a clip whose completion marker :data:`MARKER` is there, names the key and lists the requested export
-   (only the export is written when the marker lacks it);
-2. removes a folder without its marker (a run killed after the rename and before the marker) and the temporary
-   folders of this key left by processes that are gone (:func:`skinrender.io.outputs.clean_stale_partials`);
+1. skips a clip whose completion marker :data:`MARKER` is there, names the key and lists every file of the clip
+   and of the requested export with its size and SHA-256, each file matching (:func:`clip_state`); only the
+   export is written when it is missing or altered;
+2. removes a folder without a valid marker or with a file missing or altered (a run killed after the rename and
+   before the marker, a file deleted or edited since) and the temporary folders of this key left by processes
+   that are gone (:func:`skinrender.io.outputs.clean_stale_partials`);
 3. renders into ``.KEY.part-PID-XXXXXXXX/`` (:func:`skinrender.io.atomic.temporary_folder_name`): an avatar with
    :func:`skinrender.avatar.render.render_avatar` into ``sequence/``, a photo with
    :func:`skinrender.post.animate.animate` into ``clip.mkv``; then ``labels.json`` and ``clip.log``;
 4. renames the folder to ``KEY/``, writes the exports (:mod:`skinrender.batch.exports`, each atomically), and
-   writes :data:`MARKER` last.
+   writes :data:`MARKER` last, with the inventory of what it wrote.
 
 So a killed worker loses at most the clip it was writing, and the next run redoes exactly that one.
 
@@ -38,7 +40,8 @@ import numpy as np
 from skinrender import __version__
 from skinrender.errors import SkinrenderError
 
-__all__ = ["MARKER", "WORKER_CACHE", "make_clip", "clip_dir", "read_marker", "clip_done"]
+__all__ = ["MARKER", "WORKER_CACHE", "make_clip", "clip_dir", "read_marker", "clip_done", "clip_state", "inventory",
+           "plain_error"]
 
 #: The completion marker inside a clip folder, written last.
 MARKER = ".complete.json"
@@ -58,11 +61,52 @@ def read_marker(folder: Path) -> dict | None:
     return data if isinstance(data, dict) else None
 
 
-def clip_done(out: Path, clip: dict, fmt: str) -> bool:
-    """Whether the clip and its ``fmt`` export are complete (marker present, same key, export listed)."""
+def inventory(out: Path, paths) -> dict[str, dict]:
+    """``{path relative to out: {"bytes": size, "sha256": hex}}`` of the files ``paths``."""
+    from skinrender.batch.manifest import file_sha256
+
+    return {Path(p).relative_to(out).as_posix(): {"bytes": Path(p).stat().st_size, "sha256": file_sha256(Path(p))}
+            for p in sorted(paths)}
+
+
+def _native_files(folder: Path) -> list[Path]:
+    return [p for p in folder.rglob("*") if p.is_file() and p.name != MARKER]
+
+
+def _intact(out: Path, listed: dict) -> bool:
+    """Whether every listed file is there with its size and SHA-256 (sizes first: a cheap refusal)."""
+    from skinrender.batch.manifest import file_sha256
+
+    try:
+        files = [(Path(out) / rel, f["bytes"], f["sha256"]) for rel, f in listed.items()]
+        return all(p.is_file() and p.stat().st_size == n for p, n, _ in files) and \
+            all(file_sha256(p) == h for p, _, h in files)
+    except (OSError, TypeError, KeyError, AttributeError):
+        return False
+
+
+def clip_state(out: Path, clip: dict, fmt: str) -> str:
+    """``"done"`` (the clip and its ``fmt`` export are as the marker lists them), ``"export"`` (the clip is, the
+    export is missing or altered) or ``"redo"`` (no marker, another key, or a clip file missing or altered)."""
+    out = Path(out)
     m = read_marker(clip_dir(out, clip))
-    return bool(m and m.get("key") == clip["key"] and fmt in m.get("formats", [])
-                and all((Path(out) / p).is_file() for p in m.get("exports", [])))
+    files = m.get("files") if m else None
+    if not (m and m.get("key") == clip["key"] and isinstance(files, dict)):
+        return "redo"
+    prefix = clip_dir(out, clip).relative_to(out).as_posix() + "/"
+    if not any(k.startswith(prefix) for k in files) or \
+            not _intact(out, {k: v for k, v in files.items() if k.startswith(prefix)}):
+        return "redo"
+    wanted = _export_names(out, clip, fmt)
+    if fmt not in m.get("formats", []) or any(n not in files for n in wanted) or \
+            not _intact(out, {n: files[n] for n in wanted}):
+        return "export"
+    return "done"
+
+
+def clip_done(out: Path, clip: dict, fmt: str) -> bool:
+    """Whether the clip and its ``fmt`` export are complete and intact (:func:`clip_state`)."""
+    return clip_state(out, clip, fmt) == "done"
 
 
 # --------------------------------------------------------------------------- per-worker set-up
@@ -238,11 +282,17 @@ def _export_names(out: Path, clip: dict, fmt: str) -> list[str]:
     return [p.relative_to(out).as_posix() for p in export_paths(out, fmt, clip["subject"])]
 
 
-def _write_marker(folder: Path, clip: dict, formats: list, exports: list, seconds: dict) -> None:
+def _write_marker(out: Path, clip: dict, formats: list, exports: list, seconds: dict,
+                  files: dict | None = None) -> None:
+    """The completion marker, last: the clip's files and its exports' with their sizes and SHA-256 (``files``:
+    entries kept from the previous marker, those of other exports)."""
     from skinrender.io.atomic import write_json_atomic
 
+    folder = clip_dir(out, clip)
+    listed = {**(files or {}), **inventory(out, _native_files(folder) + [out / p for p in exports])}
     write_json_atomic(folder / MARKER, {"key": clip["key"], "subject": clip["subject"], "formats": sorted(formats),
-                                        "exports": exports, "seconds": seconds, "skinrender_version": __version__})
+                                        "exports": exports, "files": listed, "seconds": seconds,
+                                        "skinrender_version": __version__})
 
 
 def _fresh(out: Path, clip: dict, fmt: str) -> dict:
@@ -252,7 +302,7 @@ def _fresh(out: Path, clip: dict, fmt: str) -> dict:
 
     target = clip_dir(out, clip)
     if target.exists():
-        shutil.rmtree(target)                    # no marker: a run died between the rename and the marker
+        shutil.rmtree(target)       # no valid marker (a run died before it) or a file missing or altered since
     clean_stale_partials(target)
     tmp = temporary_folder_name(target)
     tmp.mkdir()
@@ -267,7 +317,7 @@ def _fresh(out: Path, clip: dict, fmt: str) -> dict:
     t0 = time.perf_counter()
     exports = _export(out, clip, target, fmt)
     seconds["write"] += time.perf_counter() - t0
-    _write_marker(target, clip, ["native", fmt], exports, seconds)
+    _write_marker(out, clip, ["native", fmt], exports, seconds)
     return {"status": "made", "seconds": seconds, "exports": exports, "warnings": warned}
 
 
@@ -279,21 +329,32 @@ def make_clip(clip: dict, out: str, fmt: str) -> dict:
     """
     out = Path(out)
     head = {"key": clip["key"], "subject": clip["subject"], "worker_pid": os.getpid()}
-    folder = clip_dir(out, clip)
-    marker = read_marker(folder)
-    if marker and marker.get("key") == clip["key"]:
-        if clip_done(out, clip, fmt):
+    state = clip_state(out, clip, fmt)
+    if state != "redo":
+        marker = read_marker(clip_dir(out, clip))
+        if state == "done":
             return {**head, "status": "skipped", "seconds": marker.get("seconds", {}),
                     "exports": marker.get("exports", []), "warnings": []}
-        exports = [p for p in marker.get("exports", []) if p not in _export_names(out, clip, fmt)]
-        exports += _export(out, clip, folder, fmt)
-        _write_marker(folder, clip, sorted(set(marker["formats"]) | {fmt}), exports, marker.get("seconds", {}))
+        names = _export_names(out, clip, fmt)
+        exports = [p for p in marker.get("exports", []) if p not in names]
+        exports += _export(out, clip, clip_dir(out, clip), fmt)
+        kept = {k: v for k, v in marker["files"].items() if k in exports}
+        _write_marker(out, clip, sorted(set(marker.get("formats", [])) | {fmt}), exports,
+                      marker.get("seconds", {}), kept)
         return {**head, "status": "exported", "seconds": marker.get("seconds", {}), "exports": exports,
                 "warnings": []}
     try:
         return {**head, **_fresh(out, clip, fmt)}
     except SkinrenderError:
         raise
-    except Exception as exc:                      # a library failure: its traceback's last lines travel with it
-        tail = " | ".join(traceback.format_exc().strip().splitlines()[-3:])
-        raise SkinrenderError(f"clip {clip['subject']} ({clip['key']}): {type(exc).__name__}: {exc} [{tail}]") from exc
+    except Exception as exc:                      # a library failure: where it was raised travels with it
+        frame = traceback.extract_tb(exc.__traceback__)[-1]
+        raise SkinrenderError(f"clip {clip['subject']} ({clip['key']}): {plain_error(exc)} (raised in "
+                              f"{frame.name}, {Path(frame.filename).name} line {frame.lineno})") from exc
+
+
+def plain_error(exc: BaseException) -> str:
+    """An exception as one plain line: its type and its text arguments, never a Python repr of a tuple, a dict
+    or another exception (``KeyError('a')`` is ``KeyError: a``)."""
+    text = " ".join(" ".join(str(a) for a in exc.args if isinstance(a, (str, int, float))).split())[:2000]
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

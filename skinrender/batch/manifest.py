@@ -1,12 +1,18 @@
 """The dataset manifest: sources, axes and their seeded sampling, checked before any work.
 
-A manifest is a YAML (``.yaml``/``.yml``) or JSON (``.json``) file.  It is checked in two steps, and the first
-problem is refused with one line that names its JSON path (``$.axes.heart_rate_bpm.uniform[1]: ...``):
+A manifest is a YAML (``.yaml``/``.yml``) or JSON (``.json``) file.  It is checked in three steps, and the first
+problem is refused with one line in plain words (never a Python repr) that names its JSON path
+(``$.axes.heart_rate_bpm.uniform[1]: ...``):
 
+0. **the document** (:func:`_check_plain`): UTF-8 text of at most :data:`MAX_MANIFEST_BYTES`, holding JSON's
+   values only (no NaN or infinity, no YAML dates, sets or binary, text keys), at most :data:`MAX_VALUES` values
+   and :data:`MAX_DEPTH` levels;
 1. **the schema** ``assets_schema/dataset_manifest.schema.json`` (JSON Schema 2020-12, ``jsonschema``): known keys
    and axes only, types, ranges of the plain numbers;
-2. **the content** (:func:`check_manifest`): every source exists (a photo, or an avatar bundle that validates and
-   has the maps ``render-avatar`` needs), every value an axis can take is one the renderer accepts (the heart rate
+2. **the content** (:func:`check_manifest`): every source exists and is what it says by its content (a photo that
+   decodes, or an avatar bundle that validates and has the maps ``render-avatar`` needs); a camera JSON or motion
+   CSV an axis names is read as ``render-avatar`` reads it; the grid axes make at most as many combinations as a
+   manifest may have clips (counted, not made); every value an axis can take is one the renderer accepts (the heart rate
    in 40-180 BPM and below the Nyquist limit of the lowest frame rate with its 2nd harmonic,
    :func:`skinrender.physio.pulse.check_sampling`; respiration below half the lowest heart rate; HRV within 25 % of
    the shortest RR interval; presets, conditions, colour modes, resolutions, frame counts).
@@ -44,6 +50,11 @@ AVATAR_AXES = ("skin_type", "light", "camera", "motion", "spp")
 PHOTO_AXES = ("condition", "color")
 #: Largest side of a clip (px) and largest frame rate and sample count a manifest may ask for.
 MAX_SIDE_PX, MAX_FPS, MAX_SPP = 4096, 240.0, 65536
+#: Largest manifest file (bytes), most values in it (YAML aliases counted each time they are used), deepest
+#: nesting, and largest whole number (beyond 2**53 a float no longer holds every integer).
+MAX_MANIFEST_BYTES, MAX_VALUES, MAX_DEPTH, MAX_INTEGER = 4 << 20, 100_000, 32, 2 ** 53
+#: Largest camera JSON file (bytes) a manifest may name.
+MAX_CAMERA_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -71,6 +82,8 @@ class Manifest:
     retries: int = 2
     render: dict = field(default_factory=dict)
     photo: dict = field(default_factory=dict)
+    #: the other files clips read (camera JSON, motion CSV): absolute path -> {"sha256": hex, "rows": n or None}
+    inputs: dict = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -78,14 +91,15 @@ class Manifest:
 
     @property
     def digest(self) -> str:
-        """SHA-256 of the manifest's content and its sources' content (the dataset's identity)."""
-        text = json.dumps({"data": self.data, "sources": {k: s.sha256 for k, s in self.sources.items()}},
-                          sort_keys=True)
+        """SHA-256 of the manifest's content and the content of its sources and other inputs (the dataset's
+        identity)."""
+        text = json.dumps({"data": self.data, "sources": {k: s.sha256 for k, s in self.sources.items()},
+                           "inputs": {k: f["sha256"] for k, f in self.inputs.items()}}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()
 
 
 def schema_path() -> Path:
-    """``assets_schema/`` of the source tree (the avatar bundle schema's folder)."""
+    """The manifest schema, next to the avatar bundle schema in the package data (``skinrender/data/schemas``)."""
     from skinrender.avatar.bundle import schema_path as bundle_schema
 
     return bundle_schema().parent / SCHEMA_FILE
@@ -113,15 +127,45 @@ def _json_path(parts) -> str:
     return out
 
 
+def _show(value, limit: int = 80) -> str:
+    """A manifest value as the user wrote it (JSON), shortened: never a Python repr."""
+    text = json.dumps(value, ensure_ascii=False, default=str)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _text(path: Path) -> str:
+    """The manifest's bytes as text: a file, at most :data:`MAX_MANIFEST_BYTES`, UTF-8 without NUL bytes."""
+    try:
+        if not path.is_file():
+            raise SkinrenderError(f"manifest '{path}' does not exist or is not a file")
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_MANIFEST_BYTES + 1)
+    except (OSError, ValueError) as exc:
+        raise SkinrenderError(f"manifest '{path}' cannot be read ({getattr(exc, 'strerror', None) or 'bad path'}); "
+                              "check the path and its permissions") from None
+    if len(raw) > MAX_MANIFEST_BYTES:
+        raise SkinrenderError(f"manifest '{path}' is larger than {MAX_MANIFEST_BYTES >> 20} MiB; a manifest lists "
+                              "sources and axes, not data")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        text = None
+    if text is None or "\x00" in text:
+        raise SkinrenderError(f"manifest '{path}' is not a text file (binary, or not UTF-8); give a YAML or JSON "
+                              "manifest")
+    return text
+
+
 def _read(path: Path) -> object:
-    if not path.is_file():
-        raise SkinrenderError(f"manifest '{path}' does not exist or is not a file")
-    text = path.read_text(encoding="utf-8")
+    text = _text(path)
     if path.suffix.lower() == ".json":
         try:
             return json.loads(text)
         except json.JSONDecodeError as exc:
             raise SkinrenderError(f"manifest '{path}': not valid JSON: {exc.msg} at line {exc.lineno}") from None
+        except (ValueError, RecursionError):      # 4300+ digit numbers, nesting deeper than the parser's stack
+            raise SkinrenderError(f"manifest '{path}': not valid JSON (a number too long or nesting too deep); "
+                                  "fix the file") from None
     if path.suffix.lower() not in (".yaml", ".yml"):
         raise SkinrenderError(f"manifest '{path}': give a .yaml, .yml or .json file")
     import yaml
@@ -132,6 +176,67 @@ def _read(path: Path) -> object:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise SkinrenderError(f"manifest '{path}': not valid YAML{where}; fix the file") from None
+    except (ValueError, TypeError, OverflowError, RecursionError):   # an impossible date, a huge number, deep nesting
+        raise SkinrenderError(f"manifest '{path}': not valid YAML (an impossible date or number, or nesting too "
+                              "deep); fix the file") from None
+
+
+def _check_plain(data) -> None:
+    """Every value of the document is JSON's: objects with text keys, arrays, text, finite numbers up to
+    :data:`MAX_INTEGER`, true/false, null; at most :data:`MAX_VALUES` values, :data:`MAX_DEPTH` levels."""
+    stack, seen = [((), data)], 0
+    while stack:
+        where, v = stack.pop()
+        seen += 1
+        if seen > MAX_VALUES:
+            raise SkinrenderError(f"more than {MAX_VALUES} values (YAML aliases count each time they are used); "
+                                  "a manifest lists sources and axes, not data")
+        if len(where) > MAX_DEPTH:
+            raise SkinrenderError(f"{_json_path(where[:MAX_DEPTH])}: nested deeper than {MAX_DEPTH} levels")
+        if isinstance(v, dict):
+            bad = [k for k in v if not isinstance(k, str)]
+            if bad:
+                raise SkinrenderError(f"{_json_path(where)}: the key {_show(bad[0])} is not text; quote it")
+            stack.extend((where + (k,), x) for k, x in v.items())
+        elif isinstance(v, list):
+            stack.extend((where + (i,), x) for i, x in enumerate(v))
+        elif isinstance(v, float) and not math.isfinite(v):
+            raise SkinrenderError(f"{_json_path(where)}: {v} is not a number; give a finite value")
+        elif isinstance(v, int) and not isinstance(v, bool) and abs(v) > MAX_INTEGER:
+            raise SkinrenderError(f"{_json_path(where)}: the number is too large (more than 2**53)")
+        elif not (v is None or isinstance(v, (str, int, float, bool))):
+            raise SkinrenderError(f"{_json_path(where)}: a YAML {type(v).__name__} is not a manifest value; give "
+                                  "text (quote it), a number, a list or a mapping")
+
+
+_TYPE_WORDS = {"object": "a mapping", "array": "a list", "string": "text", "number": "a number",
+               "integer": "a whole number", "boolean": "true or false", "null": "null"}
+
+
+def _schema_words(e) -> str:
+    """A JSON Schema violation in plain words (jsonschema's own messages hold Python reprs)."""
+    v, val, got = e.validator, e.validator_value, _show(e.instance)
+    if v == "type":
+        types = [val] if isinstance(val, str) else list(val)
+        return f"must be {' or '.join(_TYPE_WORDS.get(t, t) for t in types)}, got {got}"
+    if v == "required":
+        missing = [k for k in val if k not in e.instance]
+        return f"the key {missing[0] if missing else _show(val)} is missing"
+    if v == "const":
+        return f"must be {_show(val)}, got {got}"
+    if v == "enum":
+        return f"must be one of {', '.join(_show(x) for x in val)}, got {got}"
+    bounds = {"minimum": "below the minimum", "maximum": "above the maximum", "exclusiveMinimum": "not above",
+              "exclusiveMaximum": "not below"}
+    if v in bounds:
+        return f"{got} is {bounds[v]} {val:g}"
+    counts = {"minItems": "at least {} item(s)", "maxItems": "at most {} item(s)",
+              "minLength": "at least {} character(s)", "maxLength": "at most {} character(s)"}
+    if v in counts:
+        return f"give {counts[v].format(val)}, got {got}"
+    if v == "pattern":
+        return f"{got} must match the pattern {val}"
+    return f"{got} is not valid here (see {SCHEMA_FILE})"
 
 
 def _schema_error(data) -> str | None:
@@ -147,17 +252,21 @@ def _schema_error(data) -> str | None:
         allowed = sorted(e.schema.get("properties", {}))
         extra = sorted(set(e.instance) - set(allowed))
         what = "axis" if where == "$.axes" else "key"
-        return f"{where}.{extra[0]}: unknown {what}; known: {', '.join(allowed)}"
+        return f"{where}.{extra[0][:80]}: unknown {what}; known: {', '.join(allowed)}"
     if e.validator == "anyOf" and where.startswith("$.axes."):
         return (f"{where}: give a value, {{choice: [...]}}, {{uniform: [lo, hi]}} or {{grid: [...]}} "
-                f"(got {json.dumps(e.instance)[:80]})")
-    return f"{where}: {e.message}"
+                f"(got {_show(e.instance)})")
+    return f"{where}: {_schema_words(e)}"
 
 
 def load_manifest(path) -> Manifest:
     """Read and check a manifest (module docstring); raises :class:`SkinrenderError` naming the first problem."""
     path = Path(path)
     data = _read(path)
+    try:
+        _check_plain(data)
+    except SkinrenderError as exc:
+        raise SkinrenderError(f"manifest '{path}': {exc}") from None
     why = _schema_error(data)
     if why:
         raise SkinrenderError(f"manifest '{path}': {why}")
@@ -169,17 +278,37 @@ def load_manifest(path) -> Manifest:
 
 # --------------------------------------------------------------------------- content checks
 
+def input_file(value, where: str, base: Path, what: str, max_bytes: int | None = None) -> Path:
+    """The file a manifest names (relative to its folder ``base``), resolved: it must be a file (not a folder,
+    device or pipe) of at most ``max_bytes``."""
+    if not isinstance(value, str) or not value or "\x00" in value:
+        raise SkinrenderError(f"{where}: {what} must be a file path, got {_show(value)}")
+    try:
+        p = (base / value).resolve()
+        ok = p.is_file()
+        size = p.stat().st_size if ok else 0
+    except (OSError, ValueError, RuntimeError):
+        ok, size = False, 0
+    if not ok:
+        raise SkinrenderError(f"{where}: {what} '{value}' does not exist or is not a file (paths are relative to the "
+                              "manifest's folder)")
+    if max_bytes is not None and size > max_bytes:
+        raise SkinrenderError(f"{where}: {what} '{value}' is larger than {max_bytes >> 10} KiB; is it the right file?")
+    return p
+
+
 def _source(i: int, spec: dict, base: Path) -> Source:
     where = f"$.sources[{i}].path"
-    p = (base / spec["path"]).resolve()
-    if not p.is_file():
-        raise SkinrenderError(f"{where}: source '{spec['path']}' does not exist (paths are relative to the "
-                              "manifest's folder)")
+    p = input_file(spec["path"], where, base, "source")
     if spec["kind"] == "photo":
-        from skinrender.io.images import IMAGE_SUFFIXES
+        from skinrender.io.images import IMAGE_SUFFIXES, read_srgb_image
 
         if p.suffix.lower() not in IMAGE_SUFFIXES:
             raise SkinrenderError(f"{where}: a photo source must be an image ({', '.join(sorted(IMAGE_SUFFIXES))})")
+        try:
+            read_srgb_image(p, "photo source")               # its content, not its name: it must decode
+        except SkinrenderError as exc:
+            raise SkinrenderError(f"{where}: {exc}") from None
         return Source(spec["id"], "photo", p, file_sha256(p), spec.get("licence"), spec.get("attribution"))
     from skinrender.avatar.bundle import load_bundle
     from skinrender.avatar.render import REQUIRED_MAPS
@@ -211,11 +340,11 @@ def axis_values(sampler: dict) -> list[tuple[str, object]]:
 
 def _number(value, where: str, lo: float, hi: float, what: str, *, integer: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SkinrenderError(f"{where}: {what} must be a number, got {value!r}")
+        raise SkinrenderError(f"{where}: {what} must be a number, got {_show(value)}")
     if integer and float(value) != int(value):
-        raise SkinrenderError(f"{where}: {what} must be a whole number, got {value!r}")
+        raise SkinrenderError(f"{where}: {what} must be a whole number, got {_show(value)}")
     if not lo <= value <= hi:
-        raise SkinrenderError(f"{where}: {what} {value!r} is outside {lo:g} to {hi:g}")
+        raise SkinrenderError(f"{where}: {what} {_show(value)} is outside {lo:g} to {hi:g}")
     return int(value) if integer else float(value)
 
 
@@ -231,7 +360,7 @@ def _check_value(axis: str, value, where: str, m: dict):
         from skinrender.optics.layers import FITZPATRICK_MELANIN
 
         if value != SKIN_TYPE_AS_IS and value not in FITZPATRICK_MELANIN:
-            raise SkinrenderError(f"{where}: skin type {value!r}: use {', '.join(FITZPATRICK_MELANIN)} or "
+            raise SkinrenderError(f"{where}: skin type {_show(value)}: use {', '.join(FITZPATRICK_MELANIN)} or "
                                   f"'{SKIN_TYPE_AS_IS}'")
         return value
     if axis == "heart_rate_bpm":
@@ -259,7 +388,7 @@ def _check_choice_axis(axis: str, value, where: str, m: dict):
 
         return check_motion(value, where, m["base"])
     if not (isinstance(value, str) or (axis == "color" and value is None)):
-        raise SkinrenderError(f"{where}: {axis} must be a name, got {value!r}")
+        raise SkinrenderError(f"{where}: {axis} must be a name, got {_show(value)}")
     if axis == "light":
         from skinrender.avatar.render import LIGHT_PRESETS
 
@@ -271,11 +400,7 @@ def _check_choice_axis(axis: str, value, where: str, m: dict):
 
         if value in CAMERA_PRESETS:
             return value
-        p = (m["base"] / value).resolve()
-        if not p.is_file():
-            raise SkinrenderError(f"{where}: camera '{value}' is neither a preset ({', '.join(CAMERA_PRESETS)}) "
-                                  "nor a camera JSON file")
-        return str(p)
+        return _check_camera(value, where, m["base"])
     if axis == "condition":
         from skinrender.post.conditions import CONDITIONS
 
@@ -285,6 +410,34 @@ def _check_choice_axis(axis: str, value, where: str, m: dict):
     if axis == "color":
         return _check_color(value, where)
     return _check_resolution(value, where)
+
+
+def _check_camera(value: str, where: str, base: Path) -> str:
+    """A camera JSON file's absolute path; its content checked as ``render-avatar`` reads it
+    (:func:`skinrender.avatar.render.camera_view`, on a stand-in face)."""
+    from skinrender.avatar.render import CAMERA_PRESETS, camera_view
+
+    try:
+        p = input_file(value, where, base, "camera", MAX_CAMERA_BYTES)
+    except SkinrenderError:
+        raise SkinrenderError(f"{where}: camera '{value}' is neither a preset ({', '.join(CAMERA_PRESETS)}) nor a "
+                              "camera JSON file (paths are relative to the manifest's folder)") from None
+    try:
+        spec = json.loads(p.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        raise SkinrenderError(f"{where}: camera '{value}' is not a camera JSON file (not valid JSON); give an object "
+                              "such as {\"yaw_deg\": 30, \"pitch_deg\": 5}") from None
+    keys = {"yaw_deg", "pitch_deg", "distance_m", "fov_deg", "origin_m", "target_m", "up"}   # camera_view's
+    unknown = sorted(set(spec) - keys) if isinstance(spec, dict) else []
+    if unknown:
+        raise SkinrenderError(f"{where}: camera '{value}' has the unknown key {unknown[0][:40]}; use yaw_deg, "
+                              "pitch_deg, distance_m, fov_deg (an orbit) or origin_m, target_m, up, fov_deg")
+    try:
+        _check_plain(spec)
+        camera_view(spec, (0.0, 0.0, 0.0), 0.1, 16, 16)
+    except SkinrenderError as exc:
+        raise SkinrenderError(f"{where}: camera '{value}': {exc}") from None
+    return str(p)
 
 
 def _check_color(value, where: str):
@@ -358,6 +511,31 @@ def _check_together(axes: dict) -> None:
                               "clip; set $.axes.respiration_bpm")
 
 
+def _check_grid(axes: dict) -> None:
+    """The number of grid combinations, computed without making them, is at most the most clips a manifest may
+    ask for: more could never all be made."""
+    most = _schema()["properties"]["clips"]["maximum"]
+    names = [a for a in AXES if "grid" in axes[a]]
+    if math.prod(len(axes[a]["grid"]) for a in names) > most:
+        raise SkinrenderError(f"$.axes: the grids of {', '.join(names)} make more than {most} combinations, more "
+                              "than a dataset may have clips; draw some axes with choice or uniform instead")
+
+
+def _inputs(axes: dict) -> dict:
+    """``{path: {"sha256", "rows"}}`` of the camera JSON and motion CSV files the axes name."""
+    from skinrender.avatar.motion import MOTION_PRESETS
+    from skinrender.avatar.render import CAMERA_PRESETS
+    from skinrender.batch.motion import csv_rows
+
+    out = {}
+    for axis, presets in (("camera", CAMERA_PRESETS), ("motion", MOTION_PRESETS)):
+        for suffix, v in axis_values(axes[axis]):
+            if v not in presets and v not in out:
+                rows = csv_rows(Path(v), f"$.axes.{axis}{suffix}") if axis == "motion" else None
+                out[v] = {"sha256": file_sha256(Path(v)), "rows": rows}
+    return out
+
+
 def check_manifest(data: dict, path: Path) -> Manifest:
     """The content checks (module docstring) of schema-valid ``data`` read from ``path``."""
     base = path.resolve().parent
@@ -370,7 +548,9 @@ def check_manifest(data: dict, path: Path) -> Manifest:
     m = {"base": base, "ids": ids}
     axes = {name: _check_axis(name, given.get(name, {"grid": ids} if name == "source" else default), m)
             for name, default in AXES.items()}
+    _check_grid(axes)
     _check_together(axes)
+    inputs = _inputs(axes)
     from skinrender.avatar.motion import is_moving
 
     render = {"mode": "fast", "lut": "full", "denoise": True, **(data.get("render") or {})}
@@ -379,4 +559,4 @@ def check_manifest(data: dict, path: Path) -> Manifest:
                               "one pose); set render: {mode: exact}")
     photo = {"green_pp_percent": None, **(data.get("photo") or {})}
     return Manifest(path.resolve(), data, sources, axes, int(data["seed"]), int(data["clips"]),
-                    int(data.get("retries", 2)), render, photo)
+                    int(data.get("retries", 2)), render, photo, inputs)

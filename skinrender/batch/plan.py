@@ -13,7 +13,8 @@ Each clip also gets its own seed, ``SeedSequence([seed, i]).generate_state(1)[0]
 headers store integers): the HRV jitter, the render's
 sampler and the 8-bit dither of its frames.  Axes a clip's kind does not use (avatars: ``condition``, ``color``;
 photos: ``skin_type``, ``light``, ``camera``, ``motion``, ``spp``) are None.  The clip's **key** is the first 16 hex
-digits of the SHA-256 of its parameters, its source's content, the settings of its kind and the package version:
+digits of the SHA-256 of its parameters, the content of every file it reads (its source's files, and a camera JSON
+or motion CSV it names), the settings of its kind and the package version:
 the name of its folder, so a rerun of the same manifest finds its clips again and a changed clip is a new one.
 
 Cost model (:func:`estimate_seconds`, :data:`COST_MODEL`), seconds per clip, split as ``benchmarks/bench_batch.py``
@@ -27,14 +28,15 @@ kind (2 shared cores); a dataset's estimate on ``N`` workers is ``sum(render + w
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import zlib
+from pathlib import Path
 
 import numpy as np
 
 from skinrender import __version__
 from skinrender.batch.manifest import AVATAR_AXES, AXES, PHOTO_AXES, Manifest
+from skinrender.errors import SkinrenderError
 
 __all__ = ["COST_MODEL", "plan_clips", "clip_key", "estimate_seconds", "dataset_estimate", "format_plan"]
 
@@ -60,21 +62,42 @@ def _draw(sampler: dict, axis: str, seed: int, i: int):
 
 
 def _grid_values(axes: dict, i: int) -> dict:
-    names = [a for a in AXES if "grid" in axes[a]]
-    combos = list(itertools.product(*(axes[a]["grid"] for a in names)))
-    return dict(zip(names, combos[i % len(combos)])) if names else {}
+    """Combination ``i mod P`` of the grid axes, as ``itertools.product`` orders them (the last axis fastest),
+    computed by mixed radix without making the ``P`` combinations."""
+    out = {}
+    for a in reversed([a for a in AXES if "grid" in axes[a]]):
+        i, r = divmod(i, len(axes[a]["grid"]))
+        out[a] = axes[a]["grid"][r]
+    return out
+
+
+def _inputs(m: Manifest, clip: dict) -> dict:
+    """``{path: SHA-256}`` of the files the clip reads besides its source (a camera JSON, a motion CSV); a motion
+    CSV must have one row per frame of the clip."""
+    out = {}
+    for axis in ("camera", "motion"):
+        f = m.inputs.get(clip["params"][axis])
+        if f is None:
+            continue
+        if axis == "motion" and f["rows"] != clip["params"]["frames"]:
+            raise SkinrenderError(f"manifest '{m.path.name}': $.axes.motion: the motion file "
+                                  f"'{Path(clip['params'][axis]).name}' has {f['rows']} rows but clip "
+                                  f"{clip['subject']} has {clip['params']['frames']} frames; give one row per frame")
+        out[clip["params"][axis]] = f["sha256"]
+    return out
 
 
 def clip_key(clip: dict) -> str:
     """The clip's key (module docstring)."""
-    ident = {k: clip[k] for k in ("kind", "source_sha256", "seed", "params", "settings")}
+    ident = {k: clip[k] for k in ("kind", "source_sha256", "inputs", "seed", "params", "settings")}
     ident["version"] = __version__
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def plan_clips(m: Manifest) -> list[dict]:
     """One dict per clip (module docstring): ``index``, ``subject`` (1-based), ``key``, ``source``, ``kind``,
-    ``source_path``, ``source_sha256``, ``seed``, ``params`` (every axis), ``settings`` (render or photo)."""
+    ``source_path``, ``source_sha256``, ``inputs`` (the other files it reads, with their SHA-256), ``seed``,
+    ``params`` (every axis), ``settings`` (render or photo)."""
     out = []
     for i in range(m.clips):
         grid = _grid_values(m.axes, i)
@@ -88,6 +111,7 @@ def plan_clips(m: Manifest) -> list[dict]:
         clip = {"index": i, "subject": i + 1, "source": src.id, "kind": src.kind, "source_path": str(src.path),
                 "source_sha256": src.sha256, "seed": int(np.random.SeedSequence([m.seed, i]).generate_state(1)[0] >> 1),
                 "params": params, "settings": dict(m.render if src.kind == "avatar" else m.photo)}
+        clip["inputs"] = _inputs(m, clip)
         clip["key"] = clip_key(clip)
         out.append(clip)
     return out
