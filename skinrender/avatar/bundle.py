@@ -61,14 +61,11 @@ MAP_SUFFIXES = (".exr", ".png")
 
 
 def schema_path() -> Path:
-    """The schema file: ``assets_schema/`` of the source tree (two folders above this package), or a
-    copy installed as package data in ``skinrender/data/`` or ``<site-packages>/assets_schema/``."""
-    here = Path(__file__).resolve().parent
-    for cand in (here.parents[1] / "assets_schema" / SCHEMA_FILE, here.parent / "data" / SCHEMA_FILE):
-        if cand.is_file():
-            return cand
-    raise SkinrenderError(f"the avatar bundle schema {SCHEMA_FILE} is not installed with skinrender; "
-                          "reinstall the package (pip install -e .)")
+    """The schema file, installed as package data: ``skinrender/data/schemas/`` (:mod:`skinrender.data`; a
+    checkout's top-level ``assets_schema/`` links to that folder)."""
+    from skinrender.data import SCHEMAS, data_path
+
+    return data_path(SCHEMAS, SCHEMA_FILE)
 
 
 @functools.lru_cache(maxsize=1)

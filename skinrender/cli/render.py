@@ -4,7 +4,8 @@
 [--resolution WxH] [--amplitude A] [--seed N] [--fast|--exact] [--variant V]
 [--waveform data|sine] [--overwrite]`` renders a pulse sequence into ``DIR``
 (see :mod:`skinrender.render.sequence`); re-running the same command after an
-interruption resumes it.
+interruption resumes it.  SCENE may name a scene shipped with skinrender
+(``skinrender render skin_chart -o DIR``) where no such file exists.
 
 Scene parameters: ``--spp``, ``--resolution`` and ``--amplitude`` set the
 scene's ``$spp``, ``$res_w``/``$res_h`` and ``$amplitude`` (the scene must
@@ -28,7 +29,7 @@ def add_render_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "render", help="render a pulsing spectral skin scene to a multichannel EXR sequence",
         description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("scene", help="Mitsuba 3 scene XML (e.g. scenes/skin_chart.xml)")
+    p.add_argument("scene", help="Mitsuba 3 scene XML, or the name of a shipped scene (skin_chart)")
     p.add_argument("-o", "--output", required=True, help="output folder for frame_NNNNN.exr and sequence.json")
     add_sequence_options(p)
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -41,9 +42,10 @@ def add_render_parser(subparsers) -> argparse.ArgumentParser:
 def run_render(args: argparse.Namespace) -> int:
     """Run ``skinrender render`` from parsed arguments; returns the exit status (0)."""
     from skinrender.render.job import render_scene_file
+    from skinrender.render.scene import shipped_file
 
     sidecar = render_scene_file(
-        Path(args.scene), Path(args.output), frames=args.frames, fps=args.fps, bpm=args.bpm,
+        shipped_file(args.scene, ".xml", "scene"), Path(args.output), frames=args.frames, fps=args.fps, bpm=args.bpm,
         waveform=args.waveform, spp=args.spp, resolution=args.resolution, amplitude=args.amplitude,
         seed=args.seed, mode=args.mode, variant=args.variant, params=args.param, overwrite=args.overwrite,
         progress=args.progress, compression=args.exr_compression)

@@ -35,7 +35,7 @@ UNITS = {
 
 EXAMPLE = """\
 example:
-  skinrender fit-spectrum scenes/example_skin_spectrum.csv
+  skinrender fit-spectrum example_skin_spectrum.csv      (the example shipped with skinrender)
   skinrender fit-spectrum my_spectra.csv --percent --geometry sce --json fit.json
 
 CSV format (comma-separated; lines starting with # are comments):
@@ -161,6 +161,10 @@ def cmd_fit_spectrum(args) -> int:
 
     from skinrender.io.outputs import check_replaceable, output_lock, prepare_output, record_output
 
+    if not Path(args.file).exists():       # a name of the shipped examples: example_skin_spectrum
+        from skinrender.render.scene import shipped_file
+
+        args.file = str(shipped_file(args.file, ".csv", "spectrum"))
     names, wl, R = read_spectrum_csv(args.file, percent=args.percent)
     lock = contextlib.nullcontext()
     if args.json is not None:            # the output policy (skinrender.io.outputs), checked before the fit

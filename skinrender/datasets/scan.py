@@ -25,9 +25,9 @@ JAMES_ATTRIBUTION = "menpo3d 0.8.6 (Copyright (c) 2014 Imperial College London a
 
 def james_scan_dir() -> Path:
     """The installed package's folder with the scan (read-only use)."""
-    from importlib.resources import files
+    from skinrender.data import data_path
 
-    d = Path(str(files("skinrender") / "data" / "james_scan"))
+    d = data_path("james_scan")
     missing = [n for n in JAMES_FILES if not (d / n).is_file()]
     if missing:
         raise SkinrenderError(f"the installed skinrender lacks its scan files ({', '.join(missing)}); reinstall it "

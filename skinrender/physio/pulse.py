@@ -195,7 +195,8 @@ NYQUIST_HARMONIC = 2
 #: Pattern Recognit. Lett. 124 (2019) 82-90).
 MAX_FRAMES = 216_000
 
-TEMPLATE_PATH = Path(__file__).resolve().parents[1] / "data" / "pulse_template.json"
+#: The fitted template's file, package data of :mod:`skinrender.data` (written by scripts/fit_pulse_template.py).
+TEMPLATE_FILE = "pulse_template.json"
 
 _SQRT2 = math.sqrt(2.0)
 
@@ -431,11 +432,13 @@ def template_model(phase, offset: float, components) -> np.ndarray:
 
 @lru_cache(maxsize=1)
 def _template_cached():
+    from skinrender.data import data_path
+
     try:
-        text = TEMPLATE_PATH.read_text(encoding="utf-8")
+        text = data_path(TEMPLATE_FILE).read_text(encoding="utf-8")
     except OSError as exc:
         raise SkinrenderError(
-            f"cannot read the pulse template {TEMPLATE_PATH.name} ({exc}); reinstall skinrender or run "
+            f"cannot read the pulse template {TEMPLATE_FILE} ({exc}); reinstall skinrender or run "
             f"scripts/fit_pulse_template.py"
         ) from None
     data = json.loads(text)

@@ -37,8 +37,9 @@ from skinrender.errors import SkinrenderError
 from skinrender.physio.blood import DEFAULT_AMPLITUDE, DEFAULT_SO2_ARTERIAL, check_amplitude, check_so2
 
 __all__ = ["load_scene", "scene_defaults", "referenced_files", "check_referenced_files", "chart_overrides",
-           "CHART_SCENE", "HEAD_TEMPLATE", "scenes_dir", "register_plugins", "parse_resolution", "pulse_defaults",
-           "check_pulse_overrides", "skin_property_variables", "PULSE_PARAMETER_DEFAULTS", "mitsuba_error_line"]
+           "CHART_SCENE", "HEAD_TEMPLATE", "scenes_dir", "shipped_file", "register_plugins", "parse_resolution",
+           "pulse_defaults", "check_pulse_overrides", "skin_property_variables", "PULSE_PARAMETER_DEFAULTS",
+           "mitsuba_error_line"]
 
 #: Scene parameters whose value the scene loader takes from skinrender.physio.blood unless the caller sets them.
 PULSE_PARAMETER_DEFAULTS = {"amplitude": DEFAULT_AMPLITUDE, "so2_arterial": DEFAULT_SO2_ARTERIAL}
@@ -47,12 +48,35 @@ _VAR = re.compile(r"\$([A-Za-z_][A-Za-z0-9_]*)")
 
 
 def scenes_dir() -> Path:
-    """The repository's ``scenes/`` folder (next to the package)."""
-    return Path(__file__).resolve().parents[2] / "scenes"
+    """The installed scene templates' folder, ``skinrender/data/scenes`` (package data, :mod:`skinrender.data`;
+    a checkout's top-level ``scenes/`` links to it)."""
+    from skinrender.data import SCENES, data_path
+
+    return data_path(SCENES)
 
 
 CHART_SCENE = "skin_chart.xml"
 HEAD_TEMPLATE = "head_template.xml"
+
+
+def shipped_file(arg: str | os.PathLike, suffix: str, what: str) -> Path:
+    """``arg`` as a path when that file exists, else the shipped file of :func:`scenes_dir` it names (a bare name,
+    with or without ``suffix``: ``skin_chart`` or ``skin_chart.xml``), so that an installed package's scenes and
+    examples work by name from any folder.  :class:`SkinrenderError` when it is neither, listing the names.
+
+    >>> shipped_file("skin_chart", ".xml", "scene") == scenes_dir() / CHART_SCENE
+    True
+    """
+    path = Path(arg)
+    if path.is_file():
+        return path
+    name = path.name if path.suffix == suffix else path.name + suffix
+    shipped = scenes_dir() / name
+    if str(arg) in (path.name, path.stem) and shipped.is_file():
+        return shipped
+    names = ", ".join(sorted(p.name for p in scenes_dir().glob(f"*{suffix}")))
+    raise SkinrenderError(f"{what} file '{arg}' not found; give its path or the name of one shipped with "
+                          f"skinrender: {names}")
 
 
 def _parse(path: Path) -> ET.Element:
