@@ -30,7 +30,17 @@ class OneLineParser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line (raised, not printed with the usage block)."""
 
     def error(self, message):
-        raise _UsageError(f"{self.prog}: {message} (see '{self.prog} --help')")
+        command = self.prog.removeprefix("skinrender").strip()
+        where = f"{command}: " if command else ""
+        raise _UsageError(f"{where}{message}; see '{self.prog} --help'")
+
+    def parse_known_args(self, args=None, namespace=None):
+        """As argparse's, but an argument no parser knows is refused by the command it was given to (so the
+        message points to that command's ``--help``, not the program's)."""
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace, extras
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -102,15 +112,15 @@ def main(argv=None) -> int:
             parser = build_parser()
             args = parser.parse_args(argv)
     except _UsageError as exc:
-        print(f"{exc}", file=sys.stderr)
+        print(f"skinrender: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("skinrender: interrupted; nothing was written", file=sys.stderr)
         return 130
     debug = debug or args.debug
     if not getattr(args, "command", None):
-        parser.print_help()
-        return 1
+        print("skinrender: error: no command given; see 'skinrender --help' for the commands", file=sys.stderr)
+        return 2
     warnings.showwarning = _show_warning
     try:
         return _run(args)
