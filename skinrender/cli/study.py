@@ -77,16 +77,14 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_power(args) -> int:
-    from skinrender.checks import positive_int
-    from skinrender.study.simulate import choice_probabilities, participants_needed
+    from skinrender.study.simulate import check_power_settings, choice_probabilities, participants_needed
 
+    alpha, power, sims, faces, items = check_power_settings(args.alpha, args.power, args.sims, args.faces, args.items)
     conds = ["target", "other-1", "other-2"]
     probs = list(choice_probabilities(conds, "target", args.p_target).values())
-    r = participants_needed(positive_int("--faces", args.faces), positive_int("--items", args.items), probs,
-                            power=args.power, alpha=args.alpha, n_sims=positive_int("--sims", args.sims),
-                            seed=args.seed)
-    print(f"{r['participants']} participants (power {r['power']:.3f} at alpha {r['alpha']:g}, {args.faces} faces x "
-          f"{args.items} items = {r['selections_per_test']} selections, p_target {args.p_target:g}, Cohen's w "
+    r = participants_needed(faces, items, probs, power=power, alpha=alpha, n_sims=sims, seed=args.seed)
+    print(f"{r['participants']} participants (power {r['power']:.3f} at alpha {r['alpha']:g}, {faces} faces x "
+          f"{items} items = {r['selections_per_test']} selections, p_target {args.p_target:g}, Cohen's w "
           f"{r['cohens_w']:.3f}, {r['n_sims']} simulated studies each)")
     return 0
 
@@ -176,7 +174,8 @@ def _add_power(sub) -> None:
     p.add_argument("--items", type=int, default=5, help="items per trial (default 5; arousal has 1)")
     p.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
     p.add_argument("--power", type=float, default=0.8, help="power wanted (default 0.8)")
-    p.add_argument("--sims", type=int, default=2000, help="simulated studies per participant count (default 2000)")
+    p.add_argument("--sims", type=float, default=2000,
+                   help="simulated studies per participant count, 100 to 100000 (default 2000)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.set_defaults(func=cmd_power)
 

@@ -43,9 +43,8 @@ import numpy as np
 from skinrender.errors import SkinrenderError
 from skinrender.io.atomic import atomic_dir, write_json_atomic
 from skinrender.io.outputs import output_lock, prepare_output
-from skinrender.study.results import read_results
+from skinrender.study.results import check_participant, read_results
 from skinrender.study.serve import study_site
-from skinrender.study.trials import ATTENTION_BLOCK, OPEN_BLOCK
 
 __all__ = ["ALPHA", "load_study", "check_results", "experiment_stats", "chisquare_rows", "pearson_chi2", "pairwise_test",
            "majority_vote", "analyze_rows", "analyze_study", "chi2_words"]
@@ -88,50 +87,6 @@ def _by_participant(files: list[list[dict]]) -> tuple[dict, list]:
     return rows, list(unique.values())
 
 
-def _check_row(r: dict, trial: dict | None, public: dict) -> None:
-    """A row agrees with its trial in the list: same face, same stimulus at each position, a consistent choice."""
-    where = f"results '{r['source']}' (participant {r['participant_id']}, trial {r['trial_id']})"
-    if r["study_id"] != public["study_id"]:
-        raise SkinrenderError(f"{where} belongs to study {r['study_id']}, not this study's {public['study_id']}: "
-                              "give the study folder these results were collected with")
-    if trial is None:
-        raise SkinrenderError(f"{where}: no such trial in list {r['list_index']} of the study's trial list; "
-                              "wrong study or trial list")
-    shown = {p: r[p] for p in trial["positions"]}
-    if shown != trial["positions"] or r["face"] != trial["face"]:
-        raise SkinrenderError(f"{where}: the stimuli at the positions differ from the study's trial list; wrong "
-                              "study or trial list")
-    if r["chosen"] != trial["positions"][r["response"]]:
-        raise SkinrenderError(f"{where}: 'chosen' is not the stimulus at the '{r['response']}' position")
-
-
-def _participant(pid: str, rows: list[dict], public: dict) -> dict:
-    """One participant's answers checked against their list: answers, missing, repeated, attention failures."""
-    lists = public["lists"]
-    li = rows[0]["list_index"]
-    if not 0 <= li < len(lists) or any(r["list_index"] != li for r in rows):
-        raise SkinrenderError(f"results '{rows[0]['source']}' (participant {pid}): list_index {li} is not one list "
-                              f"of the study's {len(lists)}; wrong study or trial list")
-    trials = {t["trial_id"]: t for t in lists[li]["trials"]}
-    seen, answers, repeated, failed, opened = set(), [], 0, 0, []
-    for r in rows:
-        if r["block"] == OPEN_BLOCK:
-            opened.append(r["response"])
-            continue
-        _check_row(r, trials.get(r["trial_id"]), public)
-        if (r["trial_id"], r["item"]) in seen:
-            repeated += 1
-            continue
-        seen.add((r["trial_id"], r["item"]))
-        if r["block"] == ATTENTION_BLOCK:
-            failed += r["response"] != trials[r["trial_id"]]["expected"]
-        else:
-            answers.append(r)
-    missing = [f"{t}/{i}" for t, tr in trials.items() for i in tr["items"] if (t, i) not in seen]
-    return {"answers": answers, "missing": missing, "repeated": repeated, "attention_failed": failed,
-            "open": [o for o in opened if o.strip()], "list_index": li}
-
-
 def check_results(files: list[list[dict]], study: dict, *, max_attention_failures: int = 0) -> dict:
     """Merge and check the rows of each file (module docstring); returns the answers kept and what was found."""
     grouped, duplicates = _by_participant(files)
@@ -139,7 +94,7 @@ def check_results(files: list[list[dict]], study: dict, *, max_attention_failure
     kept, checks = [], {"duplicates": duplicates, "missing": {}, "repeated": {}, "attention_failed": {},
                         "excluded": [], "open_answers": []}
     for pid, rows in grouped.items():
-        p = _participant(pid, rows, study["public"])
+        p = check_participant(pid, rows, study["public"])
         if p["missing"]:
             checks["missing"][pid] = p["missing"]
         if p["repeated"]:

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from skinrender.checks import positive_int
 from skinrender.errors import SkinrenderError
 from skinrender.io.atomic import atomic_dir, write_json_atomic
 from skinrender.io.images import IMAGE_SUFFIXES
@@ -42,7 +41,7 @@ from skinrender.post.conditions import PAPER_HEART_RATES_BPM
 from skinrender.post.stimuli import check_heart_rates, write_stimuli
 from skinrender.study.encode import WEB_SUFFIX, encode_web_clip
 from skinrender.study.trials import (EXPERIMENT_CONDITIONS, EXPERIMENTS, ITEM_PROMPTS, arousal_condition,
-                                     check_experiments, items_of, target_pair, trial_lists)
+                                     check_experiments, check_list_count, items_of, target_pair, trial_lists)
 
 __all__ = ["StudyOptions", "build_study", "face_kind", "skin_type_faces", "STUDY_FORMAT"]
 
@@ -93,20 +92,26 @@ def _check(faces, opts: StudyOptions) -> tuple[list, dict]:
     if len(set(resolved)) != len(resolved):
         raise SkinrenderError("a face is given twice; give each face once")
     experiments = check_experiments(opts.experiments)
-    positive_int("--lists", opts.lists)
-    rates = {"forced": check_heart_rates([opts.bpm]), "arousal": tuple(sorted(check_heart_rates(opts.arousal_bpm)))}
-    if "arousal" in experiments and len(rates["arousal"]) != 3:
-        raise SkinrenderError(f"--arousal-bpm takes three heart rates (three clips a trial), e.g. 60,90,120; got "
-                              f"{len(rates['arousal'])}")
+    check_list_count(opts.lists)
+    rates = {"forced": check_heart_rates([opts.bpm]),
+             "arousal": _arousal_rates(opts.arousal_bpm, opts.fps) if "arousal" in experiments else ()}
     if opts.skin_types and "bundle" not in kinds:
         raise SkinrenderError("--skin-types scales avatar bundles' melanin maps; give at least one avatar bundle")
     if len(set(opts.skin_types)) != len(opts.skin_types):
         raise SkinrenderError("--skin-types names a type twice; give each type once")
     if any(k != "video" for k in kinds):
         clip_frame_count(opts.duration_s, opts.fps)
-    for bpm in rates["forced"] + rates["arousal"]:
-        check_sampling(bpm, opts.fps)
+    check_sampling(rates["forced"][0], opts.fps)
     return kinds, {"experiments": experiments, **rates}
+
+
+def _arousal_rates(values, fps) -> tuple[float, ...]:
+    """The arousal experiment's three rates, sorted, each checked as ``--arousal-bpm`` (range, Nyquist at ``fps``)."""
+    rates = tuple(sorted(check_sampling(b, fps, bpm_option="--arousal-bpm") for b in values))
+    if len({f"{r:g}" for r in rates}) != 3 or len(rates) != 3:
+        raise SkinrenderError(f"--arousal-bpm takes three heart rates, all different (three clips a trial), e.g. "
+                              f"60,90,120; got {','.join(f'{r:g}' for r in rates) or 'none'}")
+    return rates
 
 
 def skin_type_faces(faces, kinds, skin_types, private: Path) -> list[tuple[Path, str, str, str | None]]:

@@ -3,21 +3,21 @@
 The survey (``web/study.js``) writes it, :mod:`~skinrender.study.simulate` writes it, ``study serve`` checks it
 before saving, ``study analyze`` reads it.  Columns (:data:`COLUMNS`):
 
-=================  ==========================================================================================
-``study_id``       the build's id (``trials.json``): results of another study are refused
-``participant_id`` from the link (``?PROLIFIC_PID=``, ``?workerId=`` or ``?pid=``) or drawn by the page
-``list_index``     the trial list the participant did (``?list=k``)
-``trial_index``    the trial's place in the list (0 = first)
-``trial_id``       ``<experiment>-<face>``, ``attention-<n>`` or ``open``
-``block``          ``forced-choice``, ``ablation``, ``arousal``, ``attention`` or ``open``
-``face``           the face's id (``f01``, ...)
-``left``, ...      the stimulus id at each position (``middle``, ``right``): the position mapping
-``item``           ``natural`` ... ``alive``, ``aroused``, ``attention`` or ``open``
-``response``       ``left``/``middle``/``right`` (the open question: its text)
-``chosen``         the stimulus id at the chosen position
-``expected``       attention checks: the position asked for
-``rt_ms``          time from the trial's start to its submission
-=================  ==========================================================================================
+==================  ==========================================================================================
+``study_id``        the build's id (``trials.json``): results of another study are refused
+``participant_id``  from the link (``?PROLIFIC_PID=``, ``?workerId=`` or ``?pid=``) or drawn by the page
+``list_index``      the trial list the participant did (``?list=k``)
+``trial_index``     the trial's place in the list (0 = first)
+``trial_id``        ``<experiment>-<face>``, ``attention-<n>`` or ``open``
+``block``           ``forced-choice``, ``ablation``, ``arousal``, ``attention`` or ``open``
+``face``            the face's id (``f01``, ...)
+``left``, ...       the stimulus id at each position (``middle``, ``right``): the position mapping
+``item``            ``natural`` ... ``alive``, ``aroused``, ``attention`` or ``open``
+``response``        ``left``/``middle``/``right`` (the open question: its text)
+``chosen``          the stimulus id at the chosen position
+``expected``        attention checks: the position asked for
+``rt_ms``           time from the trial's start to its submission
+==================  ==========================================================================================
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ import io
 from pathlib import Path
 
 from skinrender.errors import SkinrenderError
-from skinrender.study.trials import OPEN_BLOCK, POSITIONS
+from skinrender.study.trials import ATTENTION_BLOCK, OPEN_BLOCK, POSITIONS
 
-__all__ = ["COLUMNS", "parse_results", "read_results", "results_csv"]
+__all__ = ["COLUMNS", "MAX_RESULTS_BYTES", "parse_results", "read_results", "results_csv", "check_participant"]
 
 COLUMNS = ("study_id", "participant_id", "list_index", "trial_index", "trial_id", "block", "face", "left",
            "middle", "right", "item", "response", "chosen", "expected", "rt_ms")
@@ -90,6 +90,56 @@ def read_results(path) -> list[dict]:
     for r in rows:
         r["source"] = p.name
     return rows
+
+
+def _check_answer(r: dict, trial: dict | None, public: dict) -> None:
+    """A row agrees with its trial in the list: same block, face and stimulus at each position, one of the trial's
+    items, a consistent choice."""
+    where = f"results '{r.get('source', 'given')}' (participant {r['participant_id']}, trial {r['trial_id']})"
+    if r["study_id"] != public["study_id"]:
+        raise SkinrenderError(f"{where} belongs to study {r['study_id']}, not this study's {public['study_id']}: "
+                              "give the study folder these results were collected with")
+    if trial is None:
+        raise SkinrenderError(f"{where}: no such trial in list {r['list_index']} of the study's trial list; "
+                              "wrong study or trial list")
+    if r["block"] != trial["block"] or r["item"] not in trial["items"]:
+        raise SkinrenderError(f"{where}: block '{r['block']}' and item '{r['item']}' are not the trial's "
+                              f"({trial['block']}: {', '.join(trial['items'])}); wrong study or trial list")
+    shown = {p: r[p] for p in trial["positions"]}
+    if shown != trial["positions"] or r["face"] != trial["face"]:
+        raise SkinrenderError(f"{where}: the stimuli at the positions differ from the study's trial list; wrong "
+                              "study or trial list")
+    if r["chosen"] != trial["positions"][r["response"]]:
+        raise SkinrenderError(f"{where}: 'chosen' is not the stimulus at the '{r['response']}' position")
+
+
+def check_participant(pid: str, rows: list[dict], public: dict) -> dict:
+    """One participant's rows checked against their list in the study's ``trials.json`` (``public``): a one-line
+    error for a row that is not an answer to a trial of that list; returns the answers, the trial/item pairs
+    ``missing``, the number ``repeated``, the attention checks failed and the open answers."""
+    lists = public["lists"]
+    li = rows[0]["list_index"]
+    if not 0 <= li < len(lists) or any(r["list_index"] != li for r in rows):
+        raise SkinrenderError(f"results '{rows[0].get('source', 'given')}' (participant {pid}): list_index {li} is not one list "
+                              f"of the study's {len(lists)}; wrong study or trial list")
+    trials = {t["trial_id"]: t for t in lists[li]["trials"]}
+    seen, answers, repeated, failed, opened = set(), [], 0, 0, []
+    for r in rows:
+        if r["block"] == OPEN_BLOCK:
+            opened.append(r["response"])
+            continue
+        _check_answer(r, trials.get(r["trial_id"]), public)
+        if (r["trial_id"], r["item"]) in seen:
+            repeated += 1
+            continue
+        seen.add((r["trial_id"], r["item"]))
+        if r["block"] == ATTENTION_BLOCK:
+            failed += r["response"] != trials[r["trial_id"]]["expected"]
+        else:
+            answers.append(r)
+    missing = [f"{t}/{i}" for t, tr in trials.items() for i in tr["items"] if (t, i) not in seen]
+    return {"answers": answers, "missing": missing, "repeated": repeated, "attention_failed": failed,
+            "open": [o for o in opened if o.strip()], "list_index": li}
 
 
 def results_csv(rows: list[dict]) -> str:

@@ -9,9 +9,11 @@ name is taken: nothing is ever overwritten).  The server binds to 127.0.0.1 unle
 
 from __future__ import annotations
 
+import errno
 import functools
 import json
 import re
+import socket
 import threading
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -119,5 +121,18 @@ def make_server(study_dir, *, host: str = "127.0.0.1", port: int = 8000, quiet: 
                                                  "quiet": quiet})
     try:
         return StudyServer((host, int(port)), functools.partial(handler, directory=str(site)))
-    except OSError as exc:
-        raise SkinrenderError(f"cannot serve on {host}:{port} ({exc.strerror}); choose another --port") from None
+    except (OSError, ValueError) as exc:        # ValueError: a name the IDNA codec refuses, a NUL character
+        raise SkinrenderError(_bind_error(host, int(port), exc)) from None
+
+
+def _bind_error(host: str, port: int, exc: Exception) -> str:
+    """Why ``host:port`` cannot be served, naming the option at fault."""
+    why = getattr(exc, "strerror", None) or " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, (socket.gaierror, ValueError)) or getattr(exc, "errno", None) == errno.EADDRNOTAVAIL:
+        return (f"--host {host!r} is not an IPv4 address or name of this machine ({why}); give one of its "
+                "addresses: 127.0.0.1 (this machine only, the default) or 0.0.0.0 (every network it is on)")
+    if exc.errno == errno.EADDRINUSE:
+        return f"port {port} on {host} is already in use ({why}); choose another --port (0 picks a free one)"
+    if exc.errno == errno.EACCES:
+        return f"port {port} needs administrator rights ({why}); choose a --port of 1024 or more (0 picks a free one)"
+    return f"cannot serve on {host}:{port} ({why}); check --host and --port"

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skinrender.checks import bounded_float, positive_int
+from skinrender.checks import bounded_float, finite_float, positive_int
 from skinrender.errors import SkinrenderError
 from skinrender.io.atomic import atomic_dir
 from skinrender.io.outputs import output_lock, prepare_output
@@ -29,11 +29,51 @@ from skinrender.study.analyze import chisquare_rows
 from skinrender.study.results import results_csv
 from skinrender.study.trials import ATTENTION_BLOCK, OPEN_BLOCK, POSITIONS
 
-__all__ = ["PAPER_P_TARGET", "choice_probabilities", "cohens_w", "simulate_participants", "write_simulated",
-           "rejection_rate", "participants_needed"]
+__all__ = ["PAPER_P_TARGET", "MAX_ALPHA", "SIMS_RANGE", "MAX_FACES", "MAX_ITEMS", "check_power_settings",
+           "choice_probabilities", "cohens_w", "simulate_participants", "write_simulated", "rejection_rate",
+           "participants_needed"]
 
 #: The proposed clip's overall share in the paper (Table 1, static avatars: 38.6 %).
 PAPER_P_TARGET = 0.386
+
+#: Largest significance level: a test that rejects a true null more often than not decides nothing.
+MAX_ALPHA = 0.5
+#: Simulated studies per participant count: fewer cannot resolve a power to about 0.05 (the binomial standard error
+#: at 0.8 is 0.04 with 100), more take minutes (each is a multinomial draw; a search runs about 30 counts).
+SIMS_RANGE = (100, 100_000)
+#: Largest numbers of faces and items a power search takes (the paper: 18 faces, 5 items); more would overflow the
+#: 64-bit selection counts of a simulated study at the largest participant count.
+MAX_FACES, MAX_ITEMS = 10_000, 100
+
+
+def _whole_in(name: str, v, lo: int, hi: int, why: str) -> int:
+    n = positive_int(name, v)
+    if not lo <= n <= hi:
+        raise SkinrenderError(f"{name} must be a whole number in [{lo}, {hi}] (got {n}); {why}")
+    return n
+
+
+def check_power_settings(alpha, power, n_sims, n_faces=18, n_items=5) -> tuple[float, float, int, int, int]:
+    """The settings of a power search, checked against their ranges: ``0 < alpha <= MAX_ALPHA``,
+    ``alpha < power < 1`` (a test has power ``alpha`` with no effect at all, and no finite study has power 1),
+    ``n_sims`` in :data:`SIMS_RANGE`, faces and items within :data:`MAX_FACES` and :data:`MAX_ITEMS`.
+
+    >>> check_power_settings(0.05, 0.8, 2000)
+    (0.05, 0.8, 2000, 18, 5)
+    """
+    alpha_f = finite_float("--alpha", alpha)
+    if not 0 < alpha_f <= MAX_ALPHA:
+        raise SkinrenderError(f"--alpha must be a significance level in (0, {MAX_ALPHA:g}] (got {alpha!r}); "
+                              "0.05 is the paper's")
+    power_f = finite_float("--power", power)
+    if not alpha_f < power_f < 1:
+        raise SkinrenderError(f"--power must be more than --alpha ({alpha_f:g}: the power of a test with no effect) "
+                              f"and less than 1 (got {power!r}); 0.8 is the usual goal")
+    sims = _whole_in("--sims", n_sims, *SIMS_RANGE, "more simulated studies resolve the power more finely but take "
+                     "longer; 2000 resolves it to about 0.01")
+    faces = _whole_in("--faces", n_faces, 1, MAX_FACES, "the paper had 18")
+    items = _whole_in("--items", n_items, 1, MAX_ITEMS, "the paper asked 5 per trial")
+    return alpha_f, power_f, sims, faces, items
 
 
 def choice_probabilities(conditions, target: str, p_target: float) -> dict:
@@ -127,9 +167,9 @@ def rejection_rate(n_participants: int, n_faces: int, n_items: int, probabilitie
 
 def participants_needed(n_faces: int, n_items: int, probabilities, *, power: float = 0.8, alpha: float = 0.05,
                         n_sims: int = 2000, seed: int = 0, max_participants: int = 100_000) -> dict:
-    """The smallest number of participants whose simulated power reaches ``power`` (module docstring)."""
-    power = bounded_float("--power", power, 0.0, 1.0, why="a probability")
-    alpha = bounded_float("--alpha", alpha, 0.0, 1.0, why="a probability")
+    """The smallest number of participants whose simulated power reaches ``power`` (module docstring); the
+    settings are checked first (:func:`check_power_settings`)."""
+    alpha, power, n_sims, n_faces, n_items = check_power_settings(alpha, power, n_sims, n_faces, n_items)
 
     def power_at(n: int) -> float:
         return rejection_rate(n, n_faces, n_items, probabilities, alpha=alpha, n_sims=n_sims, seed=seed + n)

@@ -36,11 +36,12 @@ import itertools
 
 import numpy as np
 
+from skinrender.checks import positive_int
 from skinrender.errors import SkinrenderError
 
 __all__ = ["POSITIONS", "GODSPEED_ITEMS", "AROUSAL_ITEM", "ITEM_PROMPTS", "EXPERIMENTS", "EXPERIMENT_CONDITIONS",
            "EXPERIMENT_TARGETS", "ATTENTION_BLOCK", "OPEN_BLOCK", "check_experiments", "arousal_condition",
-           "items_of", "target_pair", "trial_lists"]
+           "items_of", "target_pair", "MAX_LISTS", "check_list_count", "trial_lists"]
 
 #: The three places of a trial's clips, left to right (the paper's Fig. 4).
 POSITIONS = ("left", "middle", "right")
@@ -82,6 +83,11 @@ EXPERIMENT_TARGETS = {
 #: Block names of the trials that are not an experiment's.
 ATTENTION_BLOCK = "attention"
 OPEN_BLOCK = "open"
+
+#: Most trial lists a study may have.  Participant ``k`` gets list ``k mod n``, so lists beyond the number of
+#: participants are never used; each list of 18 faces and three experiments is about 9 kB of ``trials.json``,
+#: which every participant's browser downloads whole (1,000 lists: 9 MB).
+MAX_LISTS = 1000
 
 #: The 3! orders of three conditions (indices into an experiment's conditions).
 _ORDERS = tuple(itertools.permutations(range(3)))
@@ -127,6 +133,20 @@ def target_pair(experiment: str, conditions) -> tuple[str, str]:
     return conditions[-1], conditions[0]
 
 
+def check_list_count(n_lists) -> int:
+    """``n_lists`` as a whole number in [1, :data:`MAX_LISTS`]; a one-line error naming ``--lists`` otherwise.
+
+    >>> check_list_count(6)
+    6
+    """
+    n = positive_int("--lists", n_lists)
+    if n > MAX_LISTS:
+        raise SkinrenderError(f"--lists must be at most {MAX_LISTS} (got {n}): participant k gets list k mod n, so "
+                              "more lists than participants are never used; 6 (or a multiple) counterbalances the "
+                              "positions")
+    return n
+
+
 def _block(experiment, conditions, faces, stimuli, list_index, block_index, rng) -> list[dict]:
     """One experiment's trials for one list: faces in a seeded order, positions counterbalanced (module docstring)."""
     trials = []
@@ -152,10 +172,8 @@ def trial_lists(stimuli: dict, faces: list[str], experiments: list[tuple[str, tu
 
     List ``l`` draws its face orders and attention checks from ``numpy.random.default_rng([seed, l])``.
     """
-    if n_lists < 1:
-        raise SkinrenderError(f"--lists must be at least 1 (got {n_lists}); 6 counterbalances the positions")
     out = []
-    for li in range(n_lists):
+    for li in range(check_list_count(n_lists)):
         rng = np.random.default_rng([seed, li])
         trials = []
         for bi, (experiment, conditions) in enumerate(experiments):
