@@ -9,7 +9,7 @@ import pytest
 
 from skinrender.errors import SkinrenderError
 from skinrender.io.atomic import atomic_dir, atomic_path, commit_dir, temporary_folder_name, temporary_name
-from skinrender.io.outputs import MANIFEST, manifest_files, owned_by_skinrender
+from skinrender.io.outputs import MANIFEST, file_record, manifest_files, owned_by_skinrender
 
 
 def test_temporary_names_carry_the_pid_and_keep_the_suffix(tmp_path):
@@ -35,7 +35,8 @@ def test_atomic_dir_writes_the_manifest_before_the_folder_appears(tmp_path):
     with atomic_dir(out) as tmp:
         (tmp / "table.json").write_text("{}")
         assert not out.exists()
-    assert manifest_files(out) == {"table.json": 2} and owned_by_skinrender(out)
+    assert manifest_files(out) == {"table.json": file_record(out / "table.json")} and owned_by_skinrender(out)
+    assert manifest_files(out)["table.json"]["size"] == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
 
 

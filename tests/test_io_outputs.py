@@ -3,6 +3,7 @@ writer at a time, no debris of killed runs."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -18,6 +19,11 @@ from skinrender.io.outputs import (MANIFEST, REGISTRY, check_replaceable, clean_
                                    prepare_output, record_files, record_output)
 
 DEAD_PID = 999_999_999          # above any Linux pid_max (at most 2^22)
+
+
+def _rec(content: bytes) -> dict:
+    """The record of a file with ``content`` (skinrender.io.outputs.file_record)."""
+    return {"size": len(content), "sha256": hashlib.sha256(content).hexdigest()}
 
 
 @pytest.fixture
@@ -103,7 +109,7 @@ def test_the_registry_forgets_files_that_are_gone(tmp_path):
     record_output(b)
     import json
 
-    assert json.loads((tmp_path / REGISTRY).read_text())["files"] == {"b.png": 1}
+    assert json.loads((tmp_path / REGISTRY).read_text())["files"] == {"b.png": _rec(b"b")}
 
 
 def test_a_corrupt_registry_or_manifest_owns_nothing(tmp_path):
@@ -125,7 +131,7 @@ def test_a_folder_output_is_skinrenders_until_a_file_is_added_removed_or_resized
     (d / "sub" / "b.png").write_bytes(b"b")
     assert not owned_by_skinrender(d)
     record_output(d)
-    assert owned_by_skinrender(d) and manifest_files(d) == {"a.png": 2, "sub/b.png": 1}
+    assert owned_by_skinrender(d) and manifest_files(d) == {"a.png": _rec(b"aa"), "sub/b.png": _rec(b"b")}
     (d / f".a.part-{DEAD_PID}-0badcafe.png").write_bytes(b"debris")   # temporaries are not content
     assert owned_by_skinrender(d)
     (d / "notes.txt").write_text("mine")
@@ -148,14 +154,14 @@ def test_a_folder_output_is_skinrenders_until_a_file_is_added_removed_or_resized
 def test_record_files_adds_to_the_manifest_piece_by_piece(tmp_path):
     (tmp_path / "a.exr").write_bytes(b"aaa")
     record_files(tmp_path, ["a.exr", "not_there.exr"])
-    assert manifest_files(tmp_path) == {"a.exr": 3}
+    assert manifest_files(tmp_path) == {"a.exr": _rec(b"aaa")}
     (tmp_path / "b.exr").write_bytes(b"b")
     (tmp_path / "user.txt").write_text("not listed")
     record_files(tmp_path, ["b.exr"])
-    assert manifest_files(tmp_path) == {"a.exr": 3, "b.exr": 1}
+    assert manifest_files(tmp_path) == {"a.exr": _rec(b"aaa"), "b.exr": _rec(b"b")}
     (tmp_path / "a.exr").unlink()
     record_files(tmp_path, [])
-    assert manifest_files(tmp_path) == {"b.exr": 1}
+    assert manifest_files(tmp_path) == {"b.exr": _rec(b"b")}
 
 
 # --------------------------------------------------------------------------- rule 4: no debris

@@ -6,11 +6,14 @@ Rules (the README's "Promises"):
    and be writable (``access(2)``, which changes nothing); ``.``, ``..`` and the working folder's ancestors are never
    outputs; an output may not be, or contain, one of the command's inputs.
 2. **Overwrite only what skinrender wrote.** Every completed output is recorded (:func:`record_output`): a folder
-   output carries :data:`MANIFEST` listing the files skinrender wrote into it (with sizes); a file output is listed in
-   :data:`REGISTRY` of its folder. ``--overwrite`` replaces an existing output only if that record says skinrender
-   wrote it and nothing was added, removed or resized since; anything else is refused with a message, never emptied.
-3. **One writer at a time.** :func:`output_lock` takes an exclusive ``flock`` on a lock file beside the output for the
-   whole run, so a second run on the same output fails at once.
+   output carries :data:`MANIFEST` listing the files skinrender wrote into it, each with its size and SHA-256 content
+   hash; a file output is listed the same way in :data:`REGISTRY` of its folder. ``--overwrite`` replaces an existing
+   output only if that record says skinrender wrote it and nothing was added, removed or changed since (a change that
+   keeps the length changes the hash); anything else is refused with a message, never emptied. A record from before
+   content hashes (sizes only) cannot tell an edit that kept the length, so it counts as unverifiable: refused.
+3. **One writer at a time.** :func:`output_lock` takes an exclusive ``flock`` on a lock file beside the output's real
+   path (symbolic links resolved) for the whole run, so a second run on the same output, under any name, fails at
+   once.
 4. **No debris.** Temporary names carry the writer's process id (:func:`skinrender.io.atomic.temporary_name`); the
    next run on the same output removes those of processes that no longer exist (:func:`clean_stale_partials`).
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import hashlib
 import json
 import os
 import re
@@ -31,7 +35,8 @@ from typing import Iterable, Iterator
 from skinrender import interrupts
 from skinrender.errors import SkinrenderError
 
-__all__ = ["MANIFEST", "REGISTRY", "prepare_output", "owned_by_skinrender", "record_output", "forget_output",
+__all__ = ["MANIFEST", "REGISTRY", "HASH", "prepare_output", "owned_by_skinrender", "why_not_owned", "file_record",
+           "record_output", "forget_output",
            "output_lock", "clean_stale_partials", "check_not_an_input", "check_replaceable", "manifest_files",
            "record_files", "folder_files", "is_partial_name"]
 
@@ -54,16 +59,56 @@ def is_partial_name(name: str) -> bool:
     return _PARTIAL.match(name) is not None
 
 
-def _snapshot(folder: Path) -> dict[str, int]:
-    """Relative path -> size of every file and symbolic link under ``folder`` (links are never followed; a link
-    counts -1), leaving out the manifest and skinrender's temporary files."""
+#: The content hash of the records (:func:`file_record`).
+HASH = "sha256"
+
+#: Content hashes this process computed, by (path, device, inode, size, mtime): :func:`record_files` is called
+#: again and again on a growing folder (a sequence being rendered) and hashes only what is new or changed.
+_DIGESTS: dict[tuple, str] = {}
+
+
+def _digest(p: Path, st: os.stat_result, reuse: bool) -> str:
+    key = (os.path.abspath(p), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    if reuse and key in _DIGESTS:
+        return _DIGESTS[key]
+    with open(p, "rb") as fh:
+        digest = hashlib.file_digest(fh, HASH).hexdigest()
+    _DIGESTS[key] = digest
+    return digest
+
+
+def file_record(path: str | os.PathLike, *, reuse: bool = False) -> dict:
+    """What the records say of one file: ``{"size": bytes, "sha256": hex digest}``; a symbolic link (never
+    followed) is ``{"link": its target}``. ``reuse``: take this process's hash of a file whose device, inode, size
+    and modification time are unchanged (for recording what skinrender just wrote, never for judging ownership)."""
+    p = Path(path)
+    st = p.lstat()
+    if p.is_symlink():
+        return {"link": os.readlink(p)}
+    return {"size": st.st_size, HASH: _digest(p, st, reuse)}
+
+
+def _is_record(entry) -> bool:
+    """Whether ``entry`` is a record of :func:`file_record` (old records, sizes only, are not)."""
+    if not isinstance(entry, dict):
+        return False
+    if set(entry) == {"link"}:
+        return isinstance(entry["link"], str)
+    digest = entry.get(HASH)
+    return (set(entry) == {"size", HASH} and type(entry["size"]) is int and isinstance(digest, str)
+            and re.fullmatch(r"[0-9a-f]{64}", digest) is not None)
+
+
+def _snapshot(folder: Path, reuse: bool = False) -> dict[str, dict]:
+    """Relative path -> :func:`file_record` of every file and symbolic link under ``folder`` (links are never
+    followed), leaving out the manifest and skinrender's temporary files."""
     out = {}
     for dirpath, dirnames, filenames in os.walk(folder):
         for name in filenames + [d for d in dirnames if os.path.islink(os.path.join(dirpath, d))]:
             p = Path(dirpath) / name
             if name == MANIFEST or is_partial_name(name):
                 continue
-            out[p.relative_to(folder).as_posix()] = -1 if p.is_symlink() else p.lstat().st_size
+            out[p.relative_to(folder).as_posix()] = file_record(p, reuse=reuse)
     return dict(sorted(out.items()))
 
 
@@ -85,19 +130,39 @@ def _write_json(path: Path, data: dict) -> None:
         raise
 
 
-def owned_by_skinrender(target: str | os.PathLike) -> bool:
-    """Whether ``target`` is an output skinrender completed and nobody changed since (module docstring, rule 2)."""
+#: Why an output is not skinrender's (:func:`why_not_owned`), for the refusal of ``--overwrite``.
+_OLD_RECORD = ("its record is from a skinrender without content hashes (sizes only), so a change since cannot be "
+               "ruled out")
+
+
+def why_not_owned(target: str | os.PathLike) -> str | None:
+    """None when ``target`` is an output skinrender completed and nobody changed since (module docstring, rule 2);
+    otherwise why not, in words: records without content hashes are never trusted."""
     target = Path(target)
     if target.is_symlink():
-        return False
+        return "it is a symbolic link"
     if target.is_dir():
-        listed = manifest_files(target)
-        return bool(listed) and listed == _snapshot(target)
+        raw = _read_json(target / MANIFEST)
+        files = raw.get("files") if raw.get("writer") == "skinrender" else None
+        if not isinstance(files, dict) or not files:
+            return "it has no record of skinrender's"
+        if not all(_is_record(v) for v in files.values()):
+            return _OLD_RECORD
+        return None if files == _snapshot(target) else "files were added, removed or changed since"
     if target.is_file():
         files = _read_json(target.parent / REGISTRY).get("files")
         entry = files.get(target.name) if isinstance(files, dict) else None
-        return entry is not None and entry == target.stat().st_size
-    return False
+        if entry is None:
+            return "it has no record of skinrender's"
+        if not _is_record(entry):
+            return _OLD_RECORD
+        return None if entry == file_record(target) else "it was changed since"
+    return "it is neither a file nor a folder"
+
+
+def owned_by_skinrender(target: str | os.PathLike) -> bool:
+    """Whether ``target`` is an output skinrender completed and nobody changed since (:func:`why_not_owned`)."""
+    return why_not_owned(target) is None
 
 
 def record_output(target: str | os.PathLike) -> None:
@@ -106,30 +171,31 @@ def record_output(target: str | os.PathLike) -> None:
     (call after its final rename; entries of files that are gone are dropped)."""
     target = Path(target)
     if target.is_dir():
-        _write_json(target / MANIFEST, {"writer": "skinrender", "files": _snapshot(target)})
+        _write_json(target / MANIFEST, {"writer": "skinrender", "files": _snapshot(target, reuse=True)})
     elif target.is_file():
         reg_path = target.parent / REGISTRY
         reg = _read_json(reg_path)
         files = reg.get("files", {}) if isinstance(reg.get("files"), dict) else {}
-        files = {k: v for k, v in files.items() if (target.parent / str(k)).is_file()}
-        files[target.name] = target.stat().st_size
-        _write_json(reg_path, {"writer": "skinrender", "files": files})
+        files = {k: v for k, v in files.items() if _is_record(v) and (target.parent / str(k)).is_file()}
+        files[target.name] = file_record(target, reuse=True)
+        _write_json(reg_path, {"writer": "skinrender", "files": dict(sorted(files.items()))})
 
 
-def folder_files(folder: str | os.PathLike) -> dict[str, int]:
-    """Relative path -> size of every file and link in ``folder`` (links -1), without the manifest and
-    skinrender's temporary files: what :data:`MANIFEST` is compared with."""
+def folder_files(folder: str | os.PathLike) -> dict[str, dict]:
+    """Relative path -> :func:`file_record` (size and content hash; a link's target) of every file and link in
+    ``folder``, without the manifest and skinrender's temporary files: what :data:`MANIFEST` is compared with."""
     return _snapshot(Path(folder))
 
 
-def manifest_files(folder: str | os.PathLike) -> dict[str, int] | None:
-    """The files (relative path -> size) the :data:`MANIFEST` of ``folder`` lists, or None without a manifest
-    that skinrender wrote."""
+def manifest_files(folder: str | os.PathLike) -> dict[str, dict] | None:
+    """The files (relative path -> :func:`file_record`) the :data:`MANIFEST` of ``folder`` lists, or None without
+    a manifest that skinrender wrote. Entries of old manifests (sizes only, no content hash) are left out: they
+    cannot vouch for a file."""
     manifest = _read_json(Path(folder) / MANIFEST)
     files = manifest.get("files")
     if manifest.get("writer") != "skinrender" or not isinstance(files, dict):
         return None
-    return files
+    return {k: v for k, v in files.items() if _is_record(v)}
 
 
 def record_files(folder: str | os.PathLike, names: Iterable[str]) -> None:
@@ -140,7 +206,7 @@ def record_files(folder: str | os.PathLike, names: Iterable[str]) -> None:
     for name in names:
         p = folder / name
         if p.is_file():
-            files[Path(name).as_posix()] = p.stat().st_size
+            files[Path(name).as_posix()] = file_record(p, reuse=True)
     _write_json(folder / MANIFEST, {"writer": "skinrender", "files": dict(sorted(files.items()))})
 
 
@@ -182,9 +248,11 @@ def check_replaceable(target: str | os.PathLike, overwrite: bool, what: str = "o
     if not overwrite:
         raise SkinrenderError(f"{what} '{target}' already exists; choose another name or pass --overwrite "
                               "to replace it")
-    if not owned_by_skinrender(target):
-        raise SkinrenderError(f"{what} '{target}' exists and was not written by skinrender (or was changed "
-                              "since); --overwrite replaces only skinrender's own outputs: choose another name")
+    why = why_not_owned(target)
+    if why is not None:
+        raise SkinrenderError(f"{what} '{target}' exists and was not written by skinrender or was changed since "
+                              f"({why}); --overwrite replaces only skinrender's own outputs, unchanged: choose "
+                              "another name, or remove it yourself")
 
 
 def prepare_output(target: str | os.PathLike, *, overwrite: bool = False, inputs: Iterable = (),
@@ -279,12 +347,14 @@ def _lock_fd(lock: Path, target: Path) -> int:
 def output_lock(target: str | os.PathLike) -> Iterator[Path]:
     """Hold an exclusive lock on ``target`` for the duration (module docstring, rule 3).
 
-    The lock is ``.<name>.skinrender-lock`` beside ``target``, removed on release (also on Ctrl-C); taking it
-    again in the same process (a command calling another) nests.
+    The lock is ``.<name>.skinrender-lock`` beside the real path of ``target`` (symbolic links in it resolved, so
+    a link to an output in use is refused too), removed on release (also on Ctrl-C); taking it again in the same
+    process (a command calling another) nests.
     """
     target = Path(target)
-    lock = target.parent / f".{target.name}.skinrender-lock"
-    key = os.path.abspath(lock)
+    real = Path(os.path.realpath(target))
+    lock = real.parent / f".{real.name}.skinrender-lock"
+    key = str(lock)
     if key in _HELD:
         _HELD[key] += 1
         try:
