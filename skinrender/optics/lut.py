@@ -17,6 +17,11 @@ covers the model parameters, :data:`~skinrender.optics.layers.MODEL_VERSION` and
 changed model gives a new file; a file whose stored model hash differs from the current one is
 rebuilt by :func:`load_lut`.
 
+Checked on load (:func:`load_lut`, :func:`check_lut`): the axes are finite and ascending, every reflectance is
+finite and within [0, 1], the grid is the one the recorded ``lut_hash`` names, and the content equals its recorded
+SHA-256 (``params["content_sha256"]``, over the axes and the table). A table that fails is never used: one-line
+error that says to rebuild it with ``skinrender build-lut``.
+
 >>> import tempfile, pathlib
 >>> tmp = tempfile.TemporaryDirectory()
 >>> lut = build_lut(pathlib.Path(tmp.name) / "lut.npz", fast=True, progress=False)
@@ -31,6 +36,7 @@ True
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -48,7 +54,8 @@ from skinrender.optics.layers import (DEFAULT_BLOOD_FRACTION, DEFAULT_MODEL, DEF
                                       SkinLayerModel, combine_normal_incidence, dermis_reflection, epidermis_under_air,
                                       skin_reflectance, specular_reflectance_normal)
 
-__all__ = ["SkinLUT", "build_lut", "load_lut", "default_lut_path", "lut_grid", "skin_reflectance",
+__all__ = ["SkinLUT", "build_lut", "load_lut", "check_lut", "content_hash", "default_lut_path", "lut_grid",
+           "skin_reflectance",
            "FITZPATRICK_MELANIN", "DEFAULT_BLOOD_FRACTION", "DEFAULT_SO2", "LUT_FORMAT_VERSION"]
 
 LUT_FORMAT_VERSION = 1
@@ -86,12 +93,24 @@ def lut_grid(fast: bool = False) -> dict:
     }
 
 
-def _lut_hash(model: SkinLayerModel, grid: dict) -> str:
-    import hashlib
-
-    blob = json.dumps({"format": LUT_FORMAT_VERSION, "model_hash": model.model_hash(),
+def _lut_hash(model: SkinLayerModel | str, grid: dict) -> str:
+    """The table's name: a hash of the format, the model (or its ``model_hash``) and the grid."""
+    model_hash = model if isinstance(model, str) else model.model_hash()
+    blob = json.dumps({"format": LUT_FORMAT_VERSION, "model_hash": model_hash,
                        **{k: np.asarray(v).tolist() for k, v in grid.items()}}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+_AXES = ("wavelength_nm", "melanin_fraction", "blood_fraction", "so2")
+
+
+def content_hash(lut: "SkinLUT") -> str:
+    """SHA-256 of the table's content: the four axes (float64) and the reflectance (float32), little-endian."""
+    h = hashlib.sha256()
+    for name in _AXES:
+        h.update(np.ascontiguousarray(getattr(lut, name), "<f8").tobytes())
+    h.update(np.ascontiguousarray(lut.reflectance, "<f4").tobytes())
+    return h.hexdigest()
 
 
 def default_lut_path(fast: bool = False, model: SkinLayerModel = DEFAULT_MODEL) -> Path:
@@ -129,9 +148,10 @@ class SkinLUT:
     def __post_init__(self):
         axes = [np.asarray(a, dtype=np.float64) for a in
                 (self.wavelength_nm, self.melanin_fraction, self.blood_fraction, self.so2)]
-        for name, a in zip(("wavelength_nm", "melanin_fraction", "blood_fraction", "so2"), axes):
-            if a.ndim != 1 or a.size < 2 or np.any(np.diff(a) <= 0):
-                raise SkinrenderError(f"SkinLUT.{name} must be 1-D, ascending, with >= 2 points")
+        for name, a in zip(_AXES, axes):
+            if a.ndim != 1 or a.size < 2 or not np.all(np.isfinite(a)) or np.any(np.diff(a) <= 0):
+                raise SkinrenderError(f"SkinLUT.{name} must be 1-D, finite, ascending, with >= 2 points; rebuild "
+                                      "the table with `skinrender build-lut`")
         self.wavelength_nm, self.melanin_fraction, self.blood_fraction, self.so2 = axes
         self.reflectance = np.asarray(self.reflectance, dtype=np.float32)
         if self.reflectance.shape != tuple(a.size for a in axes):
@@ -183,9 +203,12 @@ class SkinLUT:
         try:
             # our own file object: np.load leaves the file open when the zip directory is unreadable
             with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
+                params = json.loads(str(z["params_json"]))
+                if not isinstance(params, dict):
+                    raise ValueError("its parameters are not a JSON object")
                 return cls(z["wavelength_nm"], z["melanin_fraction"], z["blood_fraction"], z["so2"],
-                           z["reflectance"], json.loads(str(z["params_json"])))
-        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile, zlib.error) as exc:
+                           z["reflectance"], params)
+        except (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile, zlib.error) as exc:
             # a truncated or corrupt .npz: EOFError (empty), BadZipFile (cut), zlib.error (damaged member)
             why = " ".join(str(exc).split())[:200] or type(exc).__name__
             raise SkinrenderError(f"cannot read the skin look-up table '{path}' ({why}); delete it and run "
@@ -221,6 +244,7 @@ def build_lut(path=None, *, fast: bool = False, progress: bool = True,
     seconds = time.perf_counter() - t0
     if not np.all(np.isfinite(out)) or out.min() < 0 or out.max() > 1:
         raise SkinrenderError("the adding-doubling table left [0, 1]; this is a bug, please report it")
+    lut = SkinLUT(wl, grid["melanin_fraction"], grid["blood_fraction"], so2, out)
     params = {
         "format_version": LUT_FORMAT_VERSION,
         "model_version": MODEL_VERSION,
@@ -235,10 +259,39 @@ def build_lut(path=None, *, fast: bool = False, progress: bool = True,
         "n_tissue": model.refractive_index,  # index of the modelled air/skin boundary
         "references": REFERENCES,
         "build_seconds": round(seconds, 3),
+        "content_sha256": content_hash(lut),
     }
-    lut = SkinLUT(wl, grid["melanin_fraction"], grid["blood_fraction"], so2, out, params)
+    lut.params = params
     lut.save(path)
     return lut
+
+
+def _rebuild_hint(path: Path) -> str:
+    for fast in (False, True):
+        if path == default_lut_path(fast):
+            return f"run `skinrender build-lut{' --fast' if fast else ''}` to rebuild it"
+    return f"delete it and run `skinrender build-lut -o {path}` to rebuild it"
+
+
+def check_lut(lut: SkinLUT, path) -> None:
+    """Refuse a loaded table that is not what :func:`build_lut` wrote (module docstring): reflectance not finite
+    or outside [0, 1], a grid that is not the one its ``lut_hash`` names, or content that differs from its
+    recorded SHA-256. One-line :class:`~skinrender.errors.SkinrenderError` saying how to rebuild it."""
+    path = Path(path)
+    R = lut.reflectance
+    finite = np.isfinite(R)
+    if not finite.all():
+        why = f"{int((~finite).sum())} reflectance values are not finite (NaN or infinite)"
+    elif R.size and (R.min() < 0 or R.max() > 1):
+        why = f"reflectance spans {float(R.min()):g}..{float(R.max()):g}, outside [0, 1]"
+    elif lut.params.get("lut_hash") != _lut_hash(str(lut.params.get("model_hash")),
+                                                 {k: getattr(lut, k) for k in _AXES}):
+        why = "its grid is not the one its recorded lut_hash names"
+    elif lut.params.get("content_sha256") != content_hash(lut):
+        why = "its content differs from its recorded SHA-256"
+    else:
+        return
+    raise SkinrenderError(f"the skin look-up table '{path}' is damaged ({why}); {_rebuild_hint(path)}")
 
 
 def load_lut(path=None, *, build_if_missing: bool = True) -> SkinLUT:
@@ -259,11 +312,14 @@ def load_lut(path=None, *, build_if_missing: bool = True) -> SkinLUT:
             warnings.warn(f"the skin look-up table '{path}' is truncated or corrupt ({why}); rebuilding it now"
                           f"{'' if fast else ' (about 75 s on 2 cores)'}", stacklevel=2)
             return build_lut(path, fast=fast, progress=False)
-        if lut.params.get("model_hash") == current and lut.params.get("format_version") == LUT_FORMAT_VERSION:
+        current_format = lut.params.get("format_version") == LUT_FORMAT_VERSION
+        if lut.params.get("model_hash") == current and current_format and "content_sha256" in lut.params:
+            check_lut(lut, path)
             return lut
         if not build_if_missing:
-            raise SkinrenderError(f"the skin look-up table '{path}' was built for another model version; "
-                                  "run `skinrender build-lut` to rebuild it")
+            what = "for another model version" if lut.params.get("model_hash") != current or not current_format \
+                else "before tables recorded a content hash"
+            raise SkinrenderError(f"the skin look-up table '{path}' was built {what}; {_rebuild_hint(path)}")
         return build_lut(path, fast=lut.params.get("grid") == "fast", progress=False)
     if not build_if_missing:
         raise SkinrenderError(f"no skin look-up table at '{path}'; run `skinrender build-lut` first")
