@@ -26,6 +26,7 @@ onto it, and are zero outside their tabulated range).  Two sensor families:
 camera sets shipped by colour-science (``colour.MSDS_CAMERA_SENSITIVITIES``: ``"Nikon 5100 (NPL)"``,
 ``"Sigma SDMerill (NPL)"``; measured at the UK National Physical Laboratory, M. Mohammadi et al.,
 "A spectral camera sensitivity database", NPL data released with colour-science) -- a **raw** camera:
+
     ``RGB_raw_c = Q_c / Q_c(white)``, i.e. per-channel white balance on a perfect white under the same
     illuminant (the "white patch" gains of a raw converter), with no colour matrix and no gamma.
 

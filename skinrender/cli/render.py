@@ -3,7 +3,7 @@
 ``skinrender render SCENE.xml -o DIR [--frames N] [--fps F] [--bpm B] [--spp N]
 [--resolution WxH] [--amplitude A] [--seed N] [--fast|--exact] [--variant V]
 [--waveform data|sine] [--overwrite]`` renders a pulse sequence into ``DIR``
-(see :mod:`skinrender.render.sequence`); re-running the same command after an
+(see ``skinrender.render.sequence``); re-running the same command after an
 interruption resumes it.  SCENE may name a scene shipped with skinrender
 (``skinrender render skin_chart -o DIR``) where no such file exists.
 

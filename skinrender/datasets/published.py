@@ -22,5 +22,5 @@ PAPER_WEIGHTS = (0.23, 0.41, 0.36)
 #: (2014) 1913-1926, measured on their camera under their (fluorescent/halogen office) light.  The
 #: value as reproduced by W. Wang, A. C. den Brinker, S. Stuijk, G. de Haan, "Algorithmic principles of
 #: remote PPG", IEEE Trans. Biomed. Eng. 64 (2017) 1479-1491, and by the rPPG code that implements PBV;
-#: the primary paper's text was not available to check the digits here.  |P_bv| = 0.9947.
+#: the primary paper's text was not available to check the digits here.  ``|P_bv|`` = 0.9947.
 PBV_DE_HAAN_2014 = (0.33, 0.77, 0.53)

@@ -10,16 +10,16 @@ Outputs (the pulse is a fraction of one 8-bit code value: the paper's default
 amplitude, gamma = 0.15 in McDuff & Nowara 2021, moves green by about 0.2 code
 values, see :mod:`skinrender.post.compose`):
 
-=====================  ============================================  ==========
-output                 encoding                                      keeps pulse
-=====================  ============================================  ==========
-``*.mkv``/``*.avi``    FFV1, 8-bit RGB (``bgr0``), lossless          dithered
-``... bit_depth=16``   FFV1, 16-bit RGB (``gbrp16le``), lossless     yes
-``DIR/`` png8 / png16  8- / 16-bit PNG per frame                     dithered / yes
-``DIR/`` exr           float32 EXR per frame, *linear* light          yes
-``*.mp4``              H.264 ``libx264rgb`` qp 0: lossless but 8-bit  dithered
-``*.mp4 --lossy``      H.264 yuv420p crf 18                          damaged
-=====================  ============================================  ==========
+=====================  ==============================================  ==========
+output                 encoding                                        keeps pulse
+=====================  ==============================================  ==========
+``*.mkv``/``*.avi``    FFV1, 8-bit RGB (``bgr0``), lossless            dithered
+``... bit_depth=16``   FFV1, 16-bit RGB (``gbrp16le``), lossless       yes
+``DIR/`` png8 / png16  8- / 16-bit PNG per frame                       dithered / yes
+``DIR/`` exr           float32 EXR per frame, *linear* light            yes
+``*.mp4``              H.264 ``libx264rgb`` qp 0: lossless but 8-bit    dithered
+``*.mp4 --lossy``      H.264 yuv420p crf 18                            damaged
+=====================  ==============================================  ==========
 
 **Bit depth** (:func:`output_bit_depth`, the one owner of the default): a clip of an 8-bit source (and a rendered
 preview) is 8-bit by default, a clip of a deeper source 16-bit; ``bit_depth=16`` keeps the 16-bit master.

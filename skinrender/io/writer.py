@@ -39,7 +39,9 @@ _POLL_S = 0.1
 
 
 class WriterPool:
-    """Background frame jobs (module docstring).  Use as a context manager::
+    """Background frame jobs (module docstring).
+
+    Use as a context manager::
 
         with WriterPool() as pool:
             for i in frames:

@@ -146,8 +146,9 @@ __all__ = [
     "VALUE_COLUMNS",
 ]
 
-#: Supported mean heart-rate range (inclusive), beats per minute.
+#: Supported mean heart-rate range (inclusive), beats per minute: the lower end ...
 HR_MIN_BPM = 40
+#: ... and the upper end.
 HR_MAX_BPM = 180
 
 #: Respiration rates accepted for RSA/amplitude/baseline modulation, breaths/min.
@@ -415,7 +416,7 @@ def template_model(phase, offset: float, components) -> np.ndarray:
         m(phi) = offset + sum_i a_i * sum_{n=-2..2} exp(-(phi - mu_i - n)^2 / (2 sigma_i^2))
 
     ``components`` is a sequence of ``(a_i, mu_i, sigma_i)``; ``phi`` is reduced
-    modulo 1.  With ``sigma_i <= 0.2`` the images |n| >= 3 are below e^-50,
+    modulo 1.  With ``sigma_i <= 0.2`` the images ``|n| >= 3`` are below e^-50,
     so m is periodic with period 1 to machine precision.
 
     >>> float(template_model(0.25, 0.0, [(1.0, 0.25, 0.1)]).round(6))

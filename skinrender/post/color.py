@@ -1,6 +1,6 @@
 """Colour component of the Warm Bodies technique: per-channel weights of the pulse.
 
-Proposed (McDuff & Nowara 2021, eqs. (1)-(3)): the pulse signal strengths in the
+Proposed (McDuff & Nowara 2021 [McDuff2021]_, eqs. (1)-(3)): the pulse signal strengths in the
 R, G, B camera channels measured by Lin et al. (2014) [Lin2014]_ are 0.39, 0.70
 and 0.60; the paper normalises them to sum to one and rounds them to
 R, G, B = 0.23, 0.41, 0.36.  Baseline (the paper's): the red channel alone, "the

@@ -273,7 +273,7 @@ def _load_error_advice(text: str, path: Path, overrides: dict[str, Any]) -> str:
 
 
 def chart_overrides() -> dict[str, float]:
-    """Melanin volume fractions of the six chart patches from :data:`skinrender.optics.lut.FITZPATRICK_MELANIN`.
+    """Melanin volume fractions of the six chart patches from :data:`skinrender.optics.layers.FITZPATRICK_MELANIN`.
 
     Returns ``{}`` when that table is not available (the XML defaults, the
     same published values, are used then).

@@ -45,7 +45,7 @@ weight ``s`` (``F_s = s F``), ``mu_i = cos theta_i``, ``mu_o = cos theta_o``:
   exactly Lambertian with albedo ``R_d`` (the built-in ``diffuse`` plugin).
 
 Pulse (time-varying haemoglobin)
--------------------------------
+--------------------------------
 ``k = amplitude * perfusion(uv) * pulse`` (clamped to ``k >= -0.99``)::
 
       blood(uv, t) = blood_0(uv) * (1 + k)
