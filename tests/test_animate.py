@@ -16,8 +16,10 @@ FAST = dict(duration_s=1.0, fps=10.0, mask="uniform")
 
 
 def test_sidecar_and_frames(small_rgb_png, tmp_path):
+    """The 16-bit master carries eqs. (1)-(3) exactly (the 8-bit default: tests/test_bit_depth.py)."""
     out = tmp_path / "clip.mkv"
-    side = animate(small_rgb_png, out, AnimateOptions(condition="proposed", heart_rate_bpm=90, **FAST), progress=False)
+    side = animate(small_rgb_png, out, AnimateOptions(condition="proposed", heart_rate_bpm=90, bit_depth=16, **FAST),
+                   progress=False)
     on_disk = json.loads((tmp_path / "clip.json").read_text())
     assert on_disk["n_frames"] == 10 and len(on_disk["frames"]["t_s"]) == 10
     assert on_disk["heart_rate_bpm"] == 90 and on_disk["amplitude"]["calibrated"] is True  # neither --gamma nor -pp
@@ -42,10 +44,16 @@ def test_sidecar_and_frames(small_rgb_png, tmp_path):
 
 def test_original_is_unchanged(small_rgb_png, tmp_path):
     out = tmp_path / "orig.mkv"
-    animate(small_rgb_png, out, AnimateOptions(condition="original", **FAST), progress=False)
+    animate(small_rgb_png, out, AnimateOptions(condition="original", bit_depth=16, **FAST), progress=False)
     src = open_source(small_rgb_png)
     for f in read_video_frames(out):
         assert np.abs(f - src.first_frame).max() < 1e-3
+    # the 8-bit default: the same TPDF dither as the animated clips (so no observer tells them apart by noise),
+    # which moves a pixel by at most one code value and leaves the frame's mean where it was
+    animate(small_rgb_png, tmp_path / "orig8.mkv", AnimateOptions(condition="original", **FAST), progress=False)
+    for f in read_video_frames(tmp_path / "orig8.mkv"):
+        assert np.abs(f - src.first_frame).max() <= 1.0
+        assert abs(float(f.mean() - src.first_frame.mean())) < 0.05
 
 
 def test_green_percent_sets_amplitude(small_rgb_png, tmp_path):

@@ -11,7 +11,7 @@ from skinrender.errors import SkinrenderError
 from skinrender.physio.blood import DEFAULT_AMPLITUDE
 from skinrender.physio.pulse import DEFAULT_HEART_RATE_BPM, HR_MAX_BPM, HR_MIN_BPM
 
-__all__ = ["CONDITIONS", "add_overwrite", "add_quiet", "add_sequence_options", "add_animation_options",
+__all__ = ["CONDITIONS", "add_bit_depth", "add_overwrite", "add_quiet", "add_sequence_options", "add_animation_options",
            "number_list", "RAW"]
 
 #: argparse formatter that keeps the line breaks of descriptions and examples.
@@ -79,6 +79,22 @@ def add_sequence_options(p: argparse.ArgumentParser, *, spp: int | None = None, 
     add_overwrite(p, "a sequence skinrender wrote into the output folder")
 
 
+BIT_DEPTH_HELP = (
+    "bits per channel of the video or PNG frames: 8 (TPDF-dithered with --seed, recorded in the sidecar: the pulse, a "
+    "fraction of one code value, survives any 8-bit reader such as OpenCV's VideoCapture, FFmpeg or a browser as a "
+    "change of the local mean) or 16 (the lossless 16-bit master: for those who analyse the exact ground truth and "
+    "decode at 16 bits: FFmpeg -pix_fmt rgb48le, PyAV frame.to_ndarray(format='rgb48le'), for png16 frames cv2.imread "
+    "with IMREAD_UNCHANGED; OpenCV's VideoCapture cannot, not even with CAP_PROP_CONVERT_RGB off, and an 8-bit "
+    "decoder's own 16-to-8-bit conversion distorts a sub-code-value pulse: a sine gains a 2nd harmonic near half "
+    "its size)")
+
+
+def add_bit_depth(p, default_words: str) -> None:
+    """``--bit-depth 8|16`` (default: :func:`skinrender.io.media.output_bit_depth`; ``default_words`` say what)."""
+    p.add_argument("--bit-depth", type=int, default=None, choices=[8, 16], metavar="8|16",
+                   help=f"{BIT_DEPTH_HELP} (default: {default_words})")
+
+
 def add_animation_options(p: argparse.ArgumentParser) -> None:
     """The options of ``animate`` (the photo/video technique)."""
     g = p.add_argument_group("pulse and appearance")
@@ -113,8 +129,10 @@ def add_animation_options(p: argparse.ArgumentParser) -> None:
                    help="videos: the mask follows the face from frame to frame (default), or stays at the pixels "
                         "of the first frame (off, as the paper)")
     o = p.add_argument_group("output")
-    o.add_argument("--frame-format", default="png16", choices=["png16", "png8", "exr"],
-                   help="for a folder OUTPUT: 16-bit PNG (default), 8-bit PNG (dithered) or linear float EXR")
+    add_bit_depth(o, "an 8-bit source gives an 8-bit clip, a 16-bit source a 16-bit one")
+    o.add_argument("--frame-format", default="png", choices=["png", "png16", "png8", "exr"],
+                   help="for a folder OUTPUT: PNG at --bit-depth (default), 16-bit PNG, 8-bit PNG (dithered) or "
+                        "linear float EXR")
     o.add_argument("--lossy", action="store_true", help="with .mp4: lossy H.264 (warns; destroys most of the pulse)")
     o.add_argument("--accept-short", action="store_true",
                    help="animate a video with fewer decodable frames than its container claims (a truncated file)")

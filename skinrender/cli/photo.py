@@ -22,7 +22,7 @@ def _options(args):
         gamma=args.gamma, green_pp_percent=args.green_pp_percent, mask=args.mask, waveform=args.waveform,
         color=args.color, seed=args.seed, space=args.space, hrv_sd_ms=args.hrv_sd_ms,
         respiration_rate_bpm=args.respiration_bpm, rsa_depth=args.rsa_depth, frame_format=args.frame_format,
-        lossy=args.lossy, overwrite=args.overwrite, skin_type=args.skin_type, illuminant=args.illuminant,
+        lossy=args.lossy, overwrite=args.overwrite, bit_depth=args.bit_depth, skin_type=args.skin_type, illuminant=args.illuminant,
         sensor=args.sensor, accept_short=args.accept_short, track=args.track,
     )
 
@@ -33,11 +33,23 @@ def cmd_animate(args) -> int:
     side = animate(args.input, args.output, _options(args), progress=not args.quiet)
     print(f"wrote {args.output}: {side['n_frames']} frames at {side['fps']:g} fps, condition {side['condition']}, "
           f"{side['heart_rate_bpm'] or 0:g} BPM, {_amplitude_words(side)} ({_green_words(side)})")
+    print(_output_words(side["output"]))
     track = side.get("track") or {}
     if track.get("mode") == "face":
         print(f"the mask followed the face from reference frame {track['reference_frame']}; "
               f"{len(track['no_face_frames'])} frames without a face got no pulse")
     return 0
+
+
+def _output_words(out: dict) -> str:
+    """How the clip is stored and how to read it: an 8-bit clip's dither and seed, a 16-bit master's 16-bit reading."""
+    if out["bits_per_channel"] == 8:
+        seed = out.get("dither", {}).get("seed")
+        return (f"8 bits per channel, TPDF-dithered (seed {seed}): any 8-bit reader sees the pulse; --bit-depth 16 "
+                "keeps the 16-bit master")
+    if out["bits_per_channel"] == 16:
+        return "16 bits per channel (the master): decode it at 16 bits (--help of --bit-depth), not with an 8-bit reader"
+    return "linear float EXR frames"
 
 
 def _green_words(side: dict) -> str:
@@ -175,8 +187,8 @@ def add_photo_parsers(sub) -> None:
     """Add ``animate``, ``stimuli``, ``perfusion`` and ``observe`` to an argparse subparsers object."""
     p = sub.add_parser("animate", help="animate blood flow on a photo or a video (Warm Bodies technique)",
                        description="Turn a photo or a video into a clip with a pulse. INPUT: an image or a video. "
-                       "OUTPUT: a video file (.mkv = lossless 16-bit FFV1, .mp4 = H.264 qp 0, 8-bit) or a folder for "
-                       "a frame sequence. Writes OUTPUT's ground-truth sidecar (.json) and mask (.mask.png) beside it.")
+                       "OUTPUT: a video file (.mkv = lossless FFV1, 8-bit for 8-bit sources, --bit-depth 16 for the 16-bit "
+                       "master; .mp4 = H.264 qp 0, 8-bit) or a folder for a frame sequence. Writes OUTPUT's ground-truth sidecar (.json) and mask (.mask.png) beside it.")
     p.add_argument("input", metavar="INPUT")
     p.add_argument("-o", "--output", required=True, metavar="OUTPUT")
     add_animation_options(p)

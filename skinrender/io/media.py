@@ -266,11 +266,11 @@ DITHER_METHOD = ("TPDF, +-1 LSB triangular noise (Vanderkooy & Lipshitz 1987) ad
                  "(rint(257 c) / 257), numpy.random.default_rng(seed) drawn frame after frame, rounded to 8 bits "
                  "(skinrender.io.media.dither_to_8bit)")
 #: How to read a 16-bit clip without the reader's own 16-to-8-bit conversion distorting the pulse.
-SIXTEEN_BIT_READING = ("decode at 16 bits: OpenCV cv2.VideoCapture(path) with cap.set(cv2.CAP_PROP_CONVERT_RGB, 0) "
-                       "(frames come as the raw 16-bit planes), PyAV frame.to_ndarray(format='rgb48le'), FFmpeg "
-                       "-pix_fmt rgb48le, or cv2.imread(png, cv2.IMREAD_UNCHANGED) for png16 frames; an 8-bit "
-                       "decoder's conversion is not linear for sub-code-value changes (a sine pulse gains a 2nd "
-                       "harmonic near half its fundamental)")
+SIXTEEN_BIT_READING = ("decode at 16 bits: FFmpeg -pix_fmt rgb48le, PyAV frame.to_ndarray(format='rgb48le'), or "
+                       "cv2.imread(png, cv2.IMREAD_UNCHANGED) for png16 frames; OpenCV's VideoCapture cannot (with "
+                       "CAP_PROP_CONVERT_RGB off it returns planar gbrp16le as one 8-bit plane, opencv-python 5.1), "
+                       "and an 8-bit decoder's conversion is not linear for sub-code-value changes (a sine pulse "
+                       "gains a 2nd harmonic near half its fundamental)")
 
 
 def output_bit_depth(requested: int | None, source_bits: int = 8) -> int:

@@ -27,7 +27,7 @@ import numpy as np
 from skinrender import __version__, interrupts
 from skinrender.errors import NoFaceError, SkinrenderError
 from skinrender.io.atomic import json_default, temporary_name
-from skinrender.io.media import FrameWriter, Source, open_source
+from skinrender.io.media import FrameWriter, Source, open_source, output_bit_depth
 from skinrender.io.outputs import check_replaceable, output_lock, prepare_output, record_output
 from skinrender.post import color as color_mod
 from skinrender.post.compose import (PAPER_GAMMA, Composer, MovingComposer, intensity_pulse, photo_amplitude,
@@ -82,7 +82,8 @@ class AnimateOptions:
     hrv_sd_ms: float = 0.0
     respiration_rate_bpm: float | None = None
     rsa_depth: float = 0.0
-    frame_format: str = "png16"
+    frame_format: str = "png"  # folders: png (at bit_depth), png16, png8, exr
+    bit_depth: int | None = None  # None: skinrender.io.media.output_bit_depth (8 for 8-bit sources, else 16)
     lossy: bool = False
     overwrite: bool = False
     skin_type: str = "auto"  # physical colour mode
@@ -322,6 +323,17 @@ def _compose_frame(composer, n: int, frame: np.ndarray, pulse_t: float) -> np.nd
     return composer.apply(frame, pulse_t)
 
 
+def _bit_depth(output: Path, opts: AnimateOptions, src: Source) -> int | None:
+    """The output's bit depth: ``opts.bit_depth``, else :func:`~skinrender.io.media.output_bit_depth` of the
+    source's (8-bit sources give 8-bit clips, TPDF-dithered with ``opts.seed``), where the output has a choice: None
+    for ``.mp4`` (8-bit), EXR (float) and an explicit ``png16``/``png8`` folder, which keep theirs."""
+    if opts.bit_depth is not None:
+        return output_bit_depth(opts.bit_depth)
+    if output.suffix.lower() == ".mp4" or (not output.suffix and opts.frame_format != "png"):
+        return None
+    return output_bit_depth(None, src.bit_depth)
+
+
 def _write_frames(writer: FrameWriter, frames, composer, intensity: np.ndarray, desc: str,
                   progress: bool) -> tuple[float, float]:
     """Compose frame ``n`` with ``Pulse_t = intensity[n]`` and write it, for every frame time.
@@ -392,8 +404,10 @@ def animate(input_path, output_path, opts: AnimateOptions | None = None, *, prog
             register: bool = True) -> dict:
     """Animate ``input_path`` into ``output_path``; return the sidecar dict.
 
-    ``output_path``: a video file (``.mkv`` lossless 16-bit FFV1, ``.mp4``) or a
-    folder name for a frame sequence (``opts.frame_format``: png16, png8, exr).
+    ``output_path``: a video file (``.mkv`` lossless FFV1, ``.mp4``) or a
+    folder name for a frame sequence (``opts.frame_format``: png, png16, png8, exr).  An 8-bit source gives an
+    8-bit clip TPDF-dithered with ``opts.seed`` (:func:`skinrender.io.media.dither_to_8bit`), a deeper one a 16-bit
+    clip; ``opts.bit_depth = 16`` keeps the 16-bit master (the sidecar's ``output`` records depth, dither, seed).
 
     The output policy (:mod:`skinrender.io.outputs`): the output, and beside a
     video its sidecar and mask, are checked before any work (an existing one is
@@ -428,14 +442,16 @@ def _animate_locked(input_path, output: Path, opts: AnimateOptions, progress: bo
     src = open_source(input_path, accept_short=opts.accept_short)
     t_s = _frame_times(src, opts)
     fps = opts.fps if src.kind == "image" else float(src.fps)
+    # the output's encoding and bit depth are checked here, before any work (files appear only in the with block)
+    writer = FrameWriter(output, fps=fps, width=src.width, height=src.height, frame_format=opts.frame_format,
+                         lossy=opts.lossy, seed=opts.seed, overwrite=opts.overwrite,
+                         bit_depth=_bit_depth(output, opts, src))
     comp = components(opts.condition, waveform=opts.waveform, mask=opts.mask, color=opts.color)
     t_track = time.perf_counter()
     track, track_record, src = _track(src, opts, comp, progress)
     t_track = time.perf_counter() - t_track
     look = _appearance(src, opts, comp, t_s, track)
     intensity = intensity_pulse(look.pulse_values)
-    writer = FrameWriter(output, fps=fps, width=src.width, height=src.height, frame_format=opts.frame_format,
-                         lossy=opts.lossy, seed=opts.seed, overwrite=opts.overwrite)
     frames = (src.first_frame for _ in range(len(t_s))) if src.kind == "image" else src.frames()
     tmp_side = tmp_mask = None
     video_renamed = False
