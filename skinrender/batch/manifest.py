@@ -99,7 +99,7 @@ class Manifest:
 
 
 def schema_path() -> Path:
-    """The manifest schema, next to the avatar bundle schema in the package data (``skinrender/data/schemas``)."""
+    """``assets_schema/`` of the source tree (the avatar bundle schema's folder)."""
     from skinrender.avatar.bundle import schema_path as bundle_schema
 
     return bundle_schema().parent / SCHEMA_FILE
@@ -406,6 +406,9 @@ def _check_choice_axis(axis: str, value, where: str, m: dict):
 
         if value not in CONDITIONS:
             raise SkinrenderError(f"{where}: unknown condition '{value}'; use {', '.join(CONDITIONS)}")
+        if CONDITIONS[value] is None:
+            raise SkinrenderError(f"{where}: condition '{value}' adds no pulse, so a clip of it has no ground truth; "
+                                  f"use {', '.join(c for c in CONDITIONS if CONDITIONS[c] is not None)}")
         return value
     if axis == "color":
         return _check_color(value, where)
