@@ -41,8 +41,10 @@ def sphere_render(sphere_bundle, fast_lut, tmp_path_factory):
     from skinrender.avatar.render import render_avatar
 
     out = tmp_path_factory.mktemp("sphere_out") / "seq"
+    # the 16-bit master preview, which the tests below compare with the EXR frames exactly (the 8-bit default:
+    # tests/test_bit_depth.py)
     r = render_avatar(sphere_bundle, out, frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False,
-                      amplitude=0.05, denoise=False)
+                      amplitude=0.05, denoise=False, preview_bit_depth=16)
     return out, r
 
 
@@ -300,7 +302,7 @@ def test_denoised_preview_keeps_the_pulse(sphere_bundle, fast_lut, tmp_path):
 
     out = tmp_path / "seq"
     r = render_avatar(sphere_bundle, out, frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False,
-                      amplitude=0.05)
+                      amplitude=0.05, preview_bit_depth=16)
     assert "Open Image Denoise" in r["preview"]["denoised"]
     side = r["sidecar"]
     lin = _frames(out, side)
@@ -331,7 +333,7 @@ def test_denoised_exr_frames_on_request_keep_the_pulse(sphere_bundle, fast_lut, 
 
     kw = dict(frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False, amplitude=0.05)
     raw = render_avatar(sphere_bundle, tmp_path / "raw", **kw)
-    den = render_avatar(sphere_bundle, tmp_path / "den", denoise_frames=True, **kw)
+    den = render_avatar(sphere_bundle, tmp_path / "den", denoise_frames=True, preview_bit_depth=16, **kw)
     assert "Open Image Denoise" in den["exr_denoised"] and den["sidecar"]["parameters"]["denoised"]
     assert read_exr(tmp_path / "den" / "frame_00000.exr")[1]["denoised"] == 1
     assert read_exr(tmp_path / "raw" / "frame_00000.exr")[1]["denoised"] == 0

@@ -24,7 +24,9 @@
 Outputs in ``DIR``: ``frame_NNNNN.exr`` (R, G, B linear sRGB and the ``uv`` AOV; with ``denoise_frames`` the
 colour is denoised and the header's ``denoised`` says so; a moving head's pose in each header) and
 ``sequence.json`` (:mod:`skinrender.render.sequence`); ``aovs.exr`` (per pixel centre, through frame 0's UVs:
-``skin_mask``, ``perfusion``, ``melanin``, ``blood``, ``hit``); ``preview.mkv`` (FFV1, 16-bit RGB, lossless),
+``skin_mask``, ``perfusion``, ``melanin``, ``blood``, ``hit``); ``preview.mkv`` (FFV1, lossless; 8-bit RGB
+TPDF-dithered with the render's seed by default, :func:`skinrender.io.media.dither_to_8bit`, or the 16-bit master
+with ``preview_bit_depth=16``),
 written while the frames render (:class:`PreviewSink`): each frame tone-mapped
 ``code = 255 encode_srgb(e * rgb)`` (IEC 61966-2-1), highlights above a knee compressed per pixel without changing
 its hue (:func:`tone_map`), with **one** exposure ``e = PREVIEW_WHITE / P99.5(Y)`` for the whole sequence, ``Y`` the
@@ -304,13 +306,17 @@ class PreviewSink:
     """``preview.mkv`` written while the sequence renders (a :class:`skinrender.render.frame_loop.FrameSink`).
 
     :meth:`start` fixes the one exposure from frame 0 (:func:`exposure_for`, over the pixels whose ``uv`` AOV is
-    set) and opens the FFV1 16-bit writer under a temporary name; :meth:`prepare` tone-maps a frame on a writer
+    set) and opens the FFV1 writer (``bit_depth``: :func:`skinrender.io.media.output_bit_depth`, 8-bit and
+    TPDF-dithered with ``seed`` by default) under a temporary name; :meth:`prepare` tone-maps a frame on a writer
     thread (:func:`tone_map`); :meth:`add` encodes it, in order, on the ordered lane; :meth:`finish` flushes and
     renames the video into place.  Leaving the ``with`` block on an error removes the partial video.
     """
 
-    def __init__(self, path: Path, fps: float):
+    def __init__(self, path: Path, fps: float, bit_depth: int | None = None, seed: int = 0):
+        from skinrender.io.media import output_bit_depth
+
         self.path, self.fps = Path(path), float(fps)
+        self.bit_depth, self.seed = output_bit_depth(bit_depth), int(seed)
         self.exposure = None
         self.writer = None
 
@@ -328,7 +334,8 @@ class PreviewSink:
         hit = ((channels["uv.U"] != 0) | (channels["uv.V"] != 0)) if "uv.U" in channels else np.ones(rgb.shape[:2], bool)
         self.exposure = exposure_for(rgb, hit)
         h, w = rgb.shape[:2]
-        self.writer = FrameWriter(self.path, fps=self.fps, width=w, height=h).__enter__()
+        self.writer = FrameWriter(self.path, fps=self.fps, width=w, height=h, bit_depth=self.bit_depth,
+                                  seed=self.seed).__enter__()
 
     def prepare(self, index: int, rgb: np.ndarray, channels) -> np.ndarray:
         return tone_map(rgb, self.exposure)
@@ -339,7 +346,10 @@ class PreviewSink:
     def finish(self, denoised: str | None) -> dict:
         self.writer.finish()
         e = self.exposure
-        return {"file": self.path.name, "codec": "ffv1", "bits_per_channel": 16, "exposure": e, "denoised": denoised,
+        out = self.writer.description
+        return {"file": self.path.name, "codec": "ffv1", "bits_per_channel": self.bit_depth,
+                "pix_fmt": out["pix_fmt"], "dither": out.get("dither"), "read_with": out.get("read_with"),
+                "exposure": e, "denoised": denoised,
                 "tone_map": f"255 * encode_srgb({e:.6g} * rgb_linear), pixels whose largest channel exceeds "
                             f"{PREVIEW_KNEE} compressed as a whole (hue kept, skinrender.avatar.render.tone_map); "
                             f"one exposure for all frames ({PREVIEW_WHITE} / P{PREVIEW_PERCENTILE} of frame 0's "
@@ -353,7 +363,7 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
                   amplitude: float | None = None, mode: str | None = None, camera="front", light: str = "studio",
                   variant: str | None = None, overwrite: bool = False, progress: bool = True,
                   preview: bool = True, denoise: bool = True, denoise_frames: bool = False, motion="still",
-                  compression: str | None = None, pulse=None) -> dict:
+                  compression: str | None = None, pulse=None, preview_bit_depth: int | None = None) -> dict:
     """Render a bundle (module docstring) into ``out_dir``; returns the ``avatar_render.json`` record
     (with the sequence sidecar under ``"sequence"`` and the timings ``seconds_*``).
 
@@ -362,7 +372,8 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
     frames' colour too.  ``motion``: a preset of :data:`skinrender.avatar.motion.MOTION_PRESETS` or a CSV file
     (:mod:`skinrender.avatar.motion`); a moving head renders every frame (``mode`` None: ``fast`` when still,
     ``exact`` when moving).  ``compression``: the EXR frames' (:data:`skinrender.io.exr.COMPRESSIONS`; default
-    by mode, :data:`skinrender.render.sequence.DEFAULT_COMPRESSION`).
+    by mode, :data:`skinrender.render.sequence.DEFAULT_COMPRESSION`).  ``preview_bit_depth``: the preview's, 8
+    (default, TPDF-dithered with ``seed``) or 16 (:func:`skinrender.io.media.output_bit_depth`).
     """
     from skinrender.avatar.bundle import load_bundle
     from skinrender.avatar.motion import is_moving, pose_table
@@ -378,9 +389,12 @@ def render_avatar(bundle_path, out_dir, *, frames: int = 90, fps: float = 30.0, 
                               "cannot render; drop --fast (a moving head renders every frame)")
     pulse, settings = _checked_settings(frames, fps, bpm, waveform, spp, resolution, seed, mode, pulse)
     pose_table(motion, pulse.t_s)              # a bad preset or CSV is refused before anything is written
+    from skinrender.io.media import output_bit_depth
+
+    preview_bit_depth = output_bit_depth(preview_bit_depth)  # and a bad bit depth
     settings.update({"camera": camera, "light": light, "amplitude": amplitude, "variant": variant,
                      "overwrite": overwrite, "progress": progress, "preview": preview, "denoise": denoise,
-                     "denoise_frames": bool(denoise_frames), "motion": motion,
+                     "denoise_frames": bool(denoise_frames), "motion": motion, "preview_bit_depth": preview_bit_depth,
                      "compression": check_compression(compression or DEFAULT_COMPRESSION[mode])})
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
@@ -417,7 +431,7 @@ def _checked_settings(frames, fps, bpm, waveform, spp, resolution, seed, mode, p
 
 def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, spp, resolution, amplitude, seed,
                    mode, variant, overwrite, progress, preview, denoise, denoise_frames, motion, compression, fps,
-                   waveform) -> dict:
+                   waveform, preview_bit_depth) -> dict:
     """:func:`render_avatar` once everything is checked and its folder locked: the mesh, the sequence with the
     preview written alongside, ``aovs.exr`` and ``avatar_render.json``, each listed in the folder's manifest."""
     import contextlib
@@ -444,7 +458,7 @@ def _render_bundle(bundle, out_dir: Path, pulse, t0: float, *, camera, light, sp
         if not first_frame:
             first_frame.append(time.perf_counter())
 
-    sink = PreviewSink(out_dir / "preview.mkv", fps) if preview else None
+    sink = PreviewSink(out_dir / "preview.mkv", fps, preview_bit_depth, seed) if preview else None
     with sink or contextlib.nullcontext():
         sidecar = render_sequence(scenes_dir() / TEMPLATE, out_dir, pulse, spp=spp, seed=seed, mode=mode,
                                   aovs=("uv",), variant=variant, scene_overrides=overrides, overwrite=overwrite,

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import sys
 
-from skinrender.cli.options import RAW, add_sequence_options, number_list
+from skinrender.cli.options import RAW, add_bit_depth, add_sequence_options, number_list
 from skinrender.errors import SkinrenderError
 
 __all__ = ["add_avatar_parsers", "cmd_validate_asset", "cmd_make_bundle", "cmd_avatar_maps", "cmd_bake_perfusion",
@@ -95,7 +95,8 @@ def cmd_render_avatar(args) -> int:
                       amplitude=args.amplitude, mode=args.mode, camera=args.camera, light=args.light,
                       variant=args.variant, overwrite=args.overwrite, progress=args.progress,
                       preview=not args.no_preview, denoise=not args.no_denoise,
-                      denoise_frames=args.denoise_frames, motion=args.motion, compression=args.exr_compression)
+                      denoise_frames=args.denoise_frames, motion=args.motion, compression=args.exr_compression,
+                      preview_bit_depth=args.bit_depth)
     print(f"{r['n_frames']} frames ({r['mode']}, {r['spp']} spp, {r['resolution'][0]}x{r['resolution'][1]}, camera "
           f"{args.camera}, light {args.light}, motion {r['motion']['motion']}) in {args.output}"
           + (", preview.mkv" if not args.no_preview else "") +
@@ -187,8 +188,8 @@ def _add_render_avatar(subparsers) -> None:
         formatter_class=_RAW,
         description="Fill scenes/head_template.xml with the bundle's mesh and maps (skin BSDF where the skin mask "
         "is 1, the scan's colour texture elsewhere; the pulse only reaches skin), render the EXR sequence and "
-        "sequence.json (as `skinrender render`; resumable) and write preview.mkv (FFV1 16-bit, sRGB, one exposure "
-        "for the whole sequence) into DIR. The bundle must be valid and have melanin, blood and skin-mask maps "
+        "sequence.json (as `skinrender render`; resumable) and write preview.mkv (lossless FFV1, sRGB, one exposure "
+        "for the whole sequence; 8-bit TPDF-dithered with --seed unless --bit-depth 16) into DIR. The bundle must be valid and have melanin, blood and skin-mask maps "
         "(`skinrender avatar-maps`); without a perfusion map the skin mask is used.",
         epilog="examples:\n  skinrender render-avatar scans/james.avatar.json -o out/james --frames 300 --bpm 72\n"
                "  skinrender render-avatar scans/james.avatar.json -o out/james34 --camera three-quarter "
@@ -202,6 +203,7 @@ def _add_render_avatar(subparsers) -> None:
                    help=f"camera preset ({', '.join(CAMERA_PRESETS)}; default front) or a camera JSON file")
     p.add_argument("--light", default="studio", choices=sorted(LIGHT_PRESETS), help="light preset (default studio)")
     p.add_argument("--no-preview", action="store_true", help="do not write preview.mkv")
+    add_bit_depth(p, "8; the EXR frames stay linear float")
     p.add_argument("--motion", default="still", metavar="PRESET|FILE.csv",
                    help=f"head motion: {', '.join(MOTION_PRESETS)} (default still) or a CSV of per-frame yaw_deg, "
                         "pitch_deg, roll_deg, tx_m, ty_m, tz_m; a moving head renders every frame")
