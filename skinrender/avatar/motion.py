@@ -16,13 +16,18 @@ rate skinrender makes (40 BPM = 0.67 Hz), so motion and pulse stay apart in freq
 a seated person who is not asked to keep still (the SCAMPS avatars turn and nod by up to about 20 degrees:
 McDuff et al. 2022, "SCAMPS: Synthetics for Camera Measurement of Physiological Signals", NeurIPS Datasets track).
 
-A CSV trajectory has a header row naming some of ``frame, t_s, yaw_deg, pitch_deg, roll_deg, tx_m, ty_m, tz_m``
-(missing pose columns are 0) and one row per frame: as many rows as frames, in order.
+A CSV trajectory (UTF-8, comma-separated, at most :data:`MAX_CSV_BYTES`) has a header row naming some of
+``frame, t_s, yaw_deg, pitch_deg, roll_deg, tx_m, ty_m, tz_m`` (each once, at least one pose column; missing pose
+columns are 0) and one row per frame: as many rows as frames, in order. It is read strictly, row by row
+(:func:`pose_table`): every row has exactly one value per header column, every value is a finite number, ``frame``
+(if given) counts up by one from row to row and ``t_s`` (if given) increases; blank lines are skipped. Anything else
+is refused in one line naming the row.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 from pathlib import Path
@@ -49,6 +54,8 @@ MOTION_PRESETS = {
 #: Largest rotation (degrees) and translation (metres) a trajectory may ask for.
 MAX_ANGLE_DEG = 90.0
 MAX_SHIFT_M = 1.0
+#: Largest motion CSV (bytes): a row is under 100 bytes, so far more than the most frames a clip may have.
+MAX_CSV_BYTES = 64 << 20
 
 
 def _preset_table(name: str, t_s: np.ndarray) -> dict[str, np.ndarray]:
@@ -59,28 +66,108 @@ def _preset_table(name: str, t_s: np.ndarray) -> dict[str, np.ndarray]:
     return table
 
 
-def _csv_table(path: Path, n_frames: int) -> dict[str, np.ndarray]:
+_USE = f"use {', '.join(POSE_COLUMNS)} (and optionally frame, t_s)"
+
+
+def _csv_text(path: Path) -> str:
+    """The CSV file's text: at most :data:`MAX_CSV_BYTES`, UTF-8 without NUL bytes."""
     try:
-        with path.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise SkinrenderError(f"cannot read the motion CSV '{path}': {exc}") from exc
-    if not rows:
+        with path.open("rb") as fh:
+            raw = fh.read(MAX_CSV_BYTES + 1)
+    except OSError as exc:
+        raise SkinrenderError(f"cannot read the motion CSV '{path}' ({exc.strerror}); check the path") from None
+    if len(raw) > MAX_CSV_BYTES:
+        raise SkinrenderError(f"the motion CSV '{path}' is larger than {MAX_CSV_BYTES >> 20} MiB; give one row of "
+                              "poses per frame")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = "\0"
+    if "\0" in text:
+        raise SkinrenderError(f"the motion CSV '{path}' is not a UTF-8 text file; give a CSV file with a header "
+                              f"row ({', '.join(POSE_COLUMNS)}) and one row per frame")
+    return text
+
+
+def _csv_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header's cells and the data rows ``(line number, cells)`` of the CSV file, blank lines skipped."""
+    reader = csv.reader(io.StringIO(_csv_text(path), newline=""))
+    header, rows = None, []
+    try:
+        for cells in reader:
+            if not cells or (len(cells) == 1 and not cells[0].strip()):      # a blank line
+                continue
+            cells = [c.strip() for c in cells]
+            if header is None:
+                header = cells
+            else:
+                rows.append((reader.line_num, cells))
+    except csv.Error as exc:
+        raise SkinrenderError(f"the motion CSV '{path}', line {reader.line_num}: {exc}; fix the line") from None
+    if header is None:
         raise SkinrenderError(f"the motion CSV '{path}' has no rows; give a header and one row per frame")
-    unknown = set(rows[0]) - set(POSE_COLUMNS) - {"frame", "t_s"}
+    return header, rows
+
+
+def _check_header(path: Path, header: list[str]) -> None:
+    unknown = [c for c in header if c not in POSE_COLUMNS and c not in ("frame", "t_s")]
     if unknown:
-        raise SkinrenderError(f"the motion CSV '{path}' has unknown column(s) {sorted(unknown)}; use "
-                              f"{', '.join(POSE_COLUMNS)} (and optionally frame, t_s)")
+        raise SkinrenderError(f"the motion CSV '{path}' has unknown column(s) {unknown}; {_USE}")
+    twice = sorted({c for c in header if header.count(c) > 1})
+    if twice:
+        raise SkinrenderError(f"the motion CSV '{path}' names column(s) {twice} more than once; give each once")
+    if not set(header) & set(POSE_COLUMNS):
+        raise SkinrenderError(f"the motion CSV '{path}' has no pose column; {_USE}")
+
+
+def _row_values(path: Path, header: list[str], number: int, line: int, cells: list[str]) -> list[float]:
+    where = f"the motion CSV '{path}', row {number} (line {line})"
+    if len(cells) != len(header):
+        raise SkinrenderError(f"{where} has {len(cells)} values, but the header has {len(header)} columns "
+                              f"({', '.join(header)}); give one value per column in every row")
+    values = []
+    for col, cell in zip(header, cells):
+        try:
+            value = float(cell)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise SkinrenderError(f"{where}, column {col}: '{cell[:40]}' is not a finite number; give a number")
+        values.append(value)
+    return values
+
+
+def _check_order(path: Path, header: list[str], data: np.ndarray, lines: list[int]) -> None:
+    """``frame`` counts up by one, ``t_s`` increases (module docstring)."""
+    for col, ok, what in (("frame", lambda d: d == 1, "count up by one from row to row"),
+                          ("t_s", lambda d: d > 0, "increase from row to row")):
+        if col not in header or len(data) < 2:
+            continue
+        v = data[:, header.index(col)]
+        if col == "frame" and not np.all(v == np.round(v)):
+            bad = int(np.argmax(v != np.round(v)))
+            raise SkinrenderError(f"the motion CSV '{path}', row {bad + 1} (line {lines[bad]}): frame "
+                                  f"{v[bad]:g} is not a whole number; number the frames 0, 1, 2, ...")
+        steps = ok(np.diff(v))
+        if not np.all(steps):
+            bad = int(np.argmin(steps)) + 1
+            raise SkinrenderError(f"the motion CSV '{path}', row {bad + 1} (line {lines[bad]}): {col} "
+                                  f"{v[bad]:g} after {v[bad - 1]:g}; {col} must {what} (one row per frame, in order)")
+
+
+def _csv_table(path: Path, n_frames: int) -> dict[str, np.ndarray]:
+    """The pose table of a CSV trajectory, read strictly row by row (module docstring)."""
+    header, rows = _csv_rows(path)
+    _check_header(path, header)
+    if not rows:
+        raise SkinrenderError(f"the motion CSV '{path}' has a header but no rows; give one row per frame")
     if len(rows) != n_frames:
         raise SkinrenderError(f"the motion CSV '{path}' has {len(rows)} rows for {n_frames} frames; give one row "
                               "per frame")
-    table = {}
-    for col in POSE_COLUMNS:
-        try:
-            table[col] = np.array([float(r.get(col) or 0.0) for r in rows], np.float64)
-        except ValueError as exc:
-            raise SkinrenderError(f"the motion CSV '{path}' column {col}: {exc}") from exc
-    return table
+    data = np.array([_row_values(path, header, i, line, cells) for i, (line, cells) in enumerate(rows, start=1)],
+                    np.float64).reshape(len(rows), len(header))
+    _check_order(path, header, data, [line for line, _ in rows])
+    return {c: data[:, header.index(c)].copy() if c in header else np.zeros(len(rows)) for c in POSE_COLUMNS}
 
 
 def pose_table(spec, t_s) -> dict[str, np.ndarray]:
