@@ -51,11 +51,9 @@ def master_path(clip_dir: Path, kind: str) -> Path:
 
 def eight_bit_frames(master: Path, seed: int) -> Iterator[np.ndarray]:
     """The clip's 8-bit frames (module docstring), uint8 (H, W, 3) RGB."""
-    from skinrender.io.media import quantize, read_video_frames
+    from skinrender.io.media import eight_bit_clip_frames  # the one dither of every 8-bit output
 
-    rng = np.random.default_rng(seed)
-    for frame in read_video_frames(Path(master)):
-        yield quantize(frame, 8, rng)
+    yield from eight_bit_clip_frames(Path(master), seed)
 
 
 def _instantaneous_hr(t_s: np.ndarray, beats: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from skinrender.errors import NoFaceError, SkinrenderError
-from skinrender.cli.options import add_animation_options, add_overwrite, add_quiet, number_list
+from skinrender.cli.options import add_animation_options, add_bit_depth, add_overwrite, add_quiet, number_list
 
 __all__ = ["add_photo_parsers", "PERFUSION_NO_FACE_HINT"]
 
@@ -79,7 +79,8 @@ def cmd_stimuli(args) -> int:
 
     rates = number_list("--bpm", args.bpm)
     index = write_stimuli(args.input, args.output, heart_rates_bpm=rates, duration_s=args.duration, fps=args.fps,
-                          overwrite=args.overwrite, progress=not args.quiet, seed=args.seed)
+                          overwrite=args.overwrite, progress=not args.quiet, seed=args.seed,
+                          bit_depth=args.bit_depth)
     print(f"wrote {len(index['clips'])} clips to {args.output} (index.json)")
     return 0
 
@@ -201,6 +202,7 @@ def add_photo_parsers(sub) -> None:
     p.add_argument("--duration", type=float, default=10.0, help="clip length in seconds (default 10)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
     p.add_argument("--seed", type=int, default=0, help="seed of variability and dither (default 0)")
+    add_bit_depth(p, "an 8-bit source gives 8-bit clips, a 16-bit source 16-bit ones")
     add_overwrite(p, "a stimulus folder skinrender wrote")
     add_quiet(p)
     p.set_defaults(func=cmd_stimuli)

@@ -65,7 +65,9 @@ def _check_face(input_path, conditions) -> None:
 
 def write_stimuli(input_path, out_dir, *, heart_rates_bpm=PAPER_HEART_RATES_BPM, conditions=tuple(CONDITIONS),
                   duration_s: float = 10.0, fps: float = 30.0, overwrite: bool = False, progress: bool = True,
-                  seed: int = 0) -> dict:
+                  seed: int = 0, bit_depth: int | None = None) -> dict:
+    """Every condition of ``conditions`` at each rate into ``out_dir`` (``animate``'s clips; ``bit_depth``: theirs,
+    None for :func:`skinrender.io.media.output_bit_depth`, 8-bit TPDF-dithered for an 8-bit source)."""
     out_dir = Path(out_dir)
     prepare_output(out_dir, overwrite=overwrite, inputs=[input_path])    # the output policy, skinrender.io.outputs
     heart_rates_bpm = check_heart_rates(heart_rates_bpm)      # all checked before any work
@@ -84,7 +86,8 @@ def write_stimuli(input_path, out_dir, *, heart_rates_bpm=PAPER_HEART_RATES_BPM,
                 try:
                     side = animate(input_path, tmp / name, AnimateOptions(condition=cond, heart_rate_bpm=bpm,
                                                                             duration_s=duration_s, fps=fps,
-                                                                            seed=seed), progress=progress,
+                                                                            seed=seed, bit_depth=bit_depth),
+                                   progress=progress,
                                    register=False)
                 except NoFaceError as exc:     # animate's hint names --mask, which stimuli does not have
                     raise exc.with_hint(STIMULI_NO_FACE_HINT) from exc

@@ -151,7 +151,8 @@ def _face_source(face: Path, kind: str, face_id: str, private: Path, opts: Study
     out = private / "renders" / face_id
     out.parent.mkdir(parents=True, exist_ok=True)
     render_avatar(face, out, frames=clip_frame_count(opts.duration_s, opts.fps), fps=opts.fps, amplitude=0.0,
-                  resolution=tuple(opts.avatar_resolution), spp=opts.avatar_spp, seed=opts.seed, progress=progress)
+                  resolution=tuple(opts.avatar_resolution), spp=opts.avatar_spp, seed=opts.seed, progress=progress,
+                  preview_bit_depth=16)     # a 16-bit source, so the masters animated from it are 16-bit too
     return out / "preview.mkv"
 
 
@@ -162,10 +163,12 @@ def _face_masters(source: Path, face_id: str, private: Path, plan: dict, opts: S
         out.parent.mkdir(parents=True, exist_ok=True)
         if experiment == "arousal":
             index = write_stimuli(source, out, heart_rates_bpm=plan["arousal"], conditions=("proposed",),
-                                  duration_s=opts.duration_s, fps=opts.fps, progress=progress, seed=opts.seed)
+                                  duration_s=opts.duration_s, fps=opts.fps, progress=progress, seed=opts.seed,
+                                  bit_depth=16)          # 16-bit masters: the web encoding dithers them once
         else:
             index = write_stimuli(source, out, heart_rates_bpm=plan["forced"], conditions=_conditions(experiment, plan),
-                                  duration_s=opts.duration_s, fps=opts.fps, progress=progress, seed=opts.seed)
+                                  duration_s=opts.duration_s, fps=opts.fps, progress=progress, seed=opts.seed,
+                                  bit_depth=16)
         for clip in index["clips"]:
             cond = arousal_condition(clip["heart_rate_bpm"]) if experiment == "arousal" else clip["condition"]
             yield experiment, cond, out / clip["file"], clip["heart_rate_bpm"]

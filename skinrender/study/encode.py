@@ -25,7 +25,7 @@ import numpy as np
 
 from skinrender.errors import SkinrenderError
 from skinrender.io.atomic import temporary_name
-from skinrender.io.media import open_source, quantize, read_video_frames
+from skinrender.io.media import dither_to_8bit, open_source, read_video_frames
 
 __all__ = ["WEB_CODEC", "WEB_SUFFIX", "encode_web_clip"]
 
@@ -51,8 +51,9 @@ class _LossMeter:
         self.hashes.append(hashlib.sha256(q.tobytes()).hexdigest())
 
 
-def _encode(frames, tmp: Path, fps: float, width: int, height: int, seed: int) -> _LossMeter:
-    """Dither, quantise and code every frame of ``frames`` into ``tmp``."""
+def _encode(frames, tmp: Path, fps: float, width: int, height: int, seed: int, deep: bool = True) -> _LossMeter:
+    """Dither, quantise and code every frame of ``frames`` into ``tmp`` (``deep`` False: an 8-bit master, already
+    dithered when it was written, is coded as it is; dithering it again would only add noise)."""
     import av
 
     rng, meter = np.random.default_rng(seed), _LossMeter()
@@ -61,7 +62,7 @@ def _encode(frames, tmp: Path, fps: float, width: int, height: int, seed: int) -
         s.width, s.height, s.pix_fmt = width, height, WEB_CODEC["pix_fmt"]
         s.options = dict(WEB_CODEC["options"])
         for frame in frames:
-            q = quantize(frame, 8, rng)          # the TPDF dither of animate's 8-bit outputs
+            q = dither_to_8bit(frame, rng) if deep else frame.astype(np.uint8)  # animate's 8-bit dither
             meter.add(frame, q)
             for packet in s.encode(av.VideoFrame.from_ndarray(q, format="rgb24")):
                 container.mux(packet)
@@ -84,7 +85,7 @@ def encode_web_clip(master, target, *, seed: int = 0) -> dict:
     src = open_source(master)
     tmp = temporary_name(target)
     try:
-        meter = _encode(read_video_frames(master), tmp, src.fps, src.width, src.height, seed)
+        meter = _encode(read_video_frames(master), tmp, src.fps, src.width, src.height, seed, src.bit_depth > 8)
         exact = _decoded_exactly(tmp, meter.hashes)
         if not exact:
             raise SkinrenderError(f"the VP9 encoding of '{master.name}' did not decode back exactly; report it")
@@ -93,7 +94,9 @@ def encode_web_clip(master, target, *, seed: int = 0) -> dict:
         tmp.unlink(missing_ok=True)
     return {"file": target.name, "container": "WebM", "codec": "VP9 profile 1, lossless (libvpx-vp9 lossless=1)",
             "pixel_format": "gbrp (8-bit planar RGB, no chroma subsampling)", "bits_per_channel": 8,
-            "dither": "TPDF +-1 LSB (skinrender.io.media.quantize), seeded", "seed": seed,
+            "dither": ("TPDF +-1 LSB (skinrender.io.media.dither_to_8bit), seeded" if src.bit_depth > 8 else
+                       "none here: the 8-bit master was TPDF-dithered when written (its sidecar's output.dither)"),
+            "seed": seed if src.bit_depth > 8 else None,
             "master": master.name, "master_bits_per_channel": src.bit_depth, "n_frames": len(meter.hashes),
             "fps": src.fps, "width": src.width, "height": src.height,
             "loss": {"rms_error_code_values": float(np.sqrt(meter.sum_sq / max(meter.count, 1))),
