@@ -27,9 +27,13 @@ def cmd_build(args) -> int:
 
 
 def cmd_serve(args) -> int:
+    from skinrender.checks import positive_float
     from skinrender.study.serve import make_server
 
-    server = make_server(args.study, host=args.host, port=args.port, quiet=args.quiet)
+    caps = {} if args.max_results is None else {"max_results": args.max_results}
+    if args.max_storage_mb is not None:
+        caps["max_stored_bytes"] = max(1, int(positive_float("--max-storage-mb", args.max_storage_mb) * 1e6))
+    server = make_server(args.study, host=args.host, port=args.port, quiet=args.quiet, **caps)
     print(f"serving {Path(args.study) / 'site'} at {server.url} (participant k: {server.url}?list=k); "
           f"answers are saved to {Path(args.study) / 'results'}; Ctrl-C stops", flush=True)
     try:
@@ -121,11 +125,18 @@ def _add_serve(sub) -> None:
     p = sub.add_parser("serve", help="serve a study's survey locally and save the answers POSTed to it",
                        formatter_class=RAW,
                        description="Serve STUDY/site/ with Python's http.server and save each participant's "
-                       "results CSV POSTed to /results into STUDY/results/ (atomically, never overwriting)."
+                       "results CSV POSTed to /results into STUDY/results/ (atomically, never overwriting): only "
+                       "one participant's complete answers to this study, each POST at most 1 MB, the folder "
+                       "capped by --max-results and --max-storage-mb. Every response carries a "
+                       "Content-Security-Policy that allows no inline script."
                        "\n\nexample:\n  skinrender study serve study/ --port 8000")
     p.add_argument("study", metavar="STUDY")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 picks a free one)")
+    p.add_argument("--max-results", type=int,
+                   help="most results files STUDY/results/ may hold; later POSTs are refused (default 10000)")
+    p.add_argument("--max-storage-mb", type=float,
+                   help="most megabytes STUDY/results/ may hold; later POSTs are refused (default 200)")
     add_quiet(p)
     p.set_defaults(func=cmd_serve)
 

@@ -35,6 +35,7 @@ Outputs in ``REPORT/``: ``report.md``, ``report.json`` and ``figure.png`` (the b
 from __future__ import annotations
 
 import json
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -47,7 +48,7 @@ from skinrender.study.results import check_participant, read_results
 from skinrender.study.serve import study_site
 
 __all__ = ["ALPHA", "load_study", "check_results", "experiment_stats", "chisquare_rows", "pearson_chi2", "pairwise_test",
-           "majority_vote", "analyze_rows", "analyze_study", "chi2_words"]
+           "majority_vote", "analyze_rows", "analyze_study", "chi2_words", "md_literal", "report_markdown"]
 
 #: The significance level of the report's words (the paper's p < 0.05).
 ALPHA = 0.05
@@ -251,11 +252,27 @@ def _experiment_md(e: dict) -> list[str]:
     return lines
 
 
+def md_literal(text: str) -> str:
+    """``text`` from outside (a participant's id or open answer) as a Markdown code span, whose content CommonMark
+    shows literally (spec 0.31, "Code spans": no emphasis, links, images, raw HTML or entities inside, and no GFM
+    autolinks): the fence is one backtick longer than the longest run of backticks in ``text``, padded with a
+    space at either end (which the renderer strips).  Whitespace runs become one space and other control
+    characters U+FFFD, so the answer stays on its line.
+
+    >>> md_literal('![x](https://evil.example/a.png) <img src=x onerror=alert(1)> `code`')
+    '`` ![x](https://evil.example/a.png) <img src=x onerror=alert(1)> `code` ``'
+    """
+    flat = "".join(c if c.isprintable() else "\ufffd" for c in " ".join(str(text).split()))
+    fence = "`" * (max((len(r) for r in re.findall("`+", flat)), default=0) + 1)
+    return f"{fence} {flat} {fence}"
+
+
 def report_markdown(report: dict) -> str:
     """``report.md``: the checks, then each experiment's table and tests."""
     ch = report["checks"]
     lines = ["# Perception study report", "", f"Study {report['study_id']}. {ch['participants']} participants, "
-             f"{ch['included']} analysed; excluded for failed attention checks: {', '.join(ch['excluded']) or 'none'}.",
+             f"{ch['included']} analysed; excluded for failed attention checks: "
+             f"{', '.join(map(md_literal, ch['excluded'])) or 'none'}.",
              f"Duplicates dropped: {len(ch['duplicates'])}; participants with missing trials: {len(ch['missing'])}; "
              f"with repeated answers: {len(ch['repeated'])}.", "",
              "Tests: Pearson chi-square against equal proportions (scipy.stats.chisquare), exact binomial "
@@ -264,7 +281,8 @@ def report_markdown(report: dict) -> str:
     for e in report["experiments"]:
         lines += _experiment_md(e)
     if ch["open_answers"]:
-        lines += ["## Open answers", ""] + [f"- {' '.join(a.split())}" for a in ch["open_answers"]] + [""]
+        lines += ["## Open answers", "", "As the participants wrote them (shown literally, never as markup):", ""]
+        lines += [f"- {md_literal(a)}" for a in ch["open_answers"]] + [""]
     return "\n".join(lines)
 
 

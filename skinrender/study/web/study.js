@@ -12,6 +12,11 @@
  * ?PROLIFIC_PID=, ?workerId= or ?pid=, else drawn here.  The answers are one CSV (skinrender/study/results.py,
  * one row per answer), offered for download and POSTed to "results" (what `skinrender study serve` accepts);
  * a page that defines window.skinrenderSubmit(csv, participantId) (e.g. for JATOS) submits through it instead.
+ *
+ * Nothing from the link or from trials.json reaches the page as markup: values inside the HTML strings jsPsych
+ * takes are escaped (srEscape; a prompt keeps only its <b> emphasis), and the last page is built from DOM nodes
+ * with text content.  `skinrender study serve` adds a Content-Security-Policy without 'unsafe-inline', so this
+ * file is the only script besides jsPsych: keep index.html free of inline script and on* attributes.
  */
 "use strict";
 
@@ -29,6 +34,22 @@ const BLOCK_INTROS = {
     "lifelike, animated, conscious and alive.",
   "arousal": "Now choose which of the three videos shows the person who appears most physiologically aroused.",
 };
+
+/* Text as HTML text or attribute value: & < > " ' as entities. */
+function srEscape(v) {
+  const entities = { "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" };
+  return String(v === undefined || v === null ? "" : v).replace(/[&<>"']/g, (c) => entities[c]);
+}
+
+/* A prompt of trials.json as HTML: escaped, then its <b>...</b> emphasis (ITEM_PROMPTS) restored. */
+function srPromptHtml(prompt) {
+  return srEscape(prompt).replace(/&lt;b&gt;(.*?)&lt;\/b&gt;/g, "<b>$1</b>");
+}
+
+/* The participant id as a file name: what `skinrender study serve` keeps of it (skinrender/study/serve.py). */
+function srFileStem(pid) {
+  return Array.from(String(pid), (c) => (/^[A-Za-z0-9_-]$/.test(c) ? c : "_")).join("").slice(0, 64) || "participant";
+}
 
 function srRandomId() {
   const a = new Uint8Array(8);
@@ -71,12 +92,12 @@ function srSyncPlay(videos) {
 }
 
 function srVideosHtml(trial, jsPsych) {
-  return '<div class="sr-videos" data-trial-id="' + trial.trial_id + '">' + SR_POSITIONS.map((p) => {
+  return '<div class="sr-videos" data-trial-id="' + srEscape(trial.trial_id) + '">' + SR_POSITIONS.map((p) => {
     const file = "stimuli/" + trial.positions[p] + ".webm";
     const src = jsPsych.pluginAPI.getVideoBuffer(file) || file;
     return '<figure><video muted playsinline preload="auto" data-position="' + p + '" data-stimulus="' +
-      trial.positions[p] + '" src="' + src + '"></video><figcaption>' + p[0].toUpperCase() + p.slice(1) +
-      "</figcaption></figure>";
+      srEscape(trial.positions[p]) + '" src="' + srEscape(src) + '"></video><figcaption>' + p[0].toUpperCase() +
+      p.slice(1) + "</figcaption></figure>";
   }).join("") + "</div>";
 }
 
@@ -84,10 +105,12 @@ function srItemsHtml(trial, prompts) {
   const head = "<tr><th></th>" + SR_POSITIONS.map((p) => "<th>" + p[0].toUpperCase() + p.slice(1) + "</th>").join("") + "</tr>";
   const rows = trial.items.map((item) => {
     const prompt = item === "attention"
-      ? "To show that you are reading the questions, please choose the <b>" + trial.expected.toUpperCase() + "</b> video here."
-      : prompts[item];
+      ? "To show that you are reading the questions, please choose the <b>" + srEscape(String(trial.expected).toUpperCase()) +
+        "</b> video here."
+      : srPromptHtml(prompts[item]);
+    const name = srEscape(item);
     return '<tr><td class="sr-prompt">' + prompt + "</td>" + SR_POSITIONS.map((p) =>
-      '<td><input type="radio" required name="' + item + '" value="' + p + '" aria-label="' + item + " " + p + '"></td>').join("") + "</tr>";
+      '<td><input type="radio" required name="' + name + '" value="' + p + '" aria-label="' + name + " " + p + '"></td>').join("") + "</tr>";
   });
   return '<table class="sr-items">' + head + rows.join("") + "</table>";
 }
@@ -149,14 +172,27 @@ async function srSubmit(csv, pid) {
   if (!r.ok) throw new Error("the server answered " + r.status);
 }
 
+/* An element with properties and children (strings become text nodes, never markup). */
+function srNode(tag, props, ...children) {
+  const el = Object.assign(document.createElement(tag), props);
+  el.append(...children);
+  return el;
+}
+
+/* The last page: the completion code (trials.json) and the download named by the participant id (the link) as text. */
+function srDonePage(code, pid, url) {
+  return srNode("div", { id: "sr-done", className: "sr-text" }, srNode("h2", {}, "Thank you!"),
+    srNode("p", {}, "Your completion code is ", srNode("b", { id: "completion-code" }, String(code)), "."),
+    srNode("p", { id: "upload-status" }, "Saving your answers..."),
+    srNode("p", {}, srNode("a", { id: "download", href: url, download: srFileStem(pid) + ".csv" },
+      "Download your answers (CSV)")));
+}
+
 function srFinish(ctx) {
   if (!ctx.consented) return;
   const csv = srCsv(ctx.rows);
   const url = URL.createObjectURL(new Blob([csv], { type: "text/csv" }));
-  const el = ctx.jsPsych.getDisplayElement();
-  el.innerHTML = '<div id="sr-done" class="sr-text"><h2>Thank you!</h2><p>Your completion code is ' +
-    '<b id="completion-code">' + ctx.study.completion_code + '</b>.</p><p id="upload-status">Saving your answers...' +
-    '</p><p><a id="download" href="' + url + '" download="' + ctx.pid + '.csv">Download your answers (CSV)</a></p></div>';
+  ctx.jsPsych.getDisplayElement().replaceChildren(srDonePage(ctx.study.completion_code, ctx.pid, url));
   window.skinrenderCsv = csv;
   srSubmit(csv, ctx.pid).then(() => {
     document.getElementById("upload-status").textContent = "Your answers were saved.";
