@@ -121,14 +121,14 @@ def test_read_spectrum_csv_formats(tmp_path):
     from skinrender.cli.spectrum import read_spectrum_csv
 
     wl = np.arange(400, 701, 50)
-    body = "\n".join(f"{w},{0.2 + w / 2000:.4f},{0.1:.4f}," for w in wl)     # trailing commas: spreadsheet export
+    body = "\n".join(f"{w},{0.2 + w / 2000:.4f},{0.05 + w / 4000:.4f}," for w in wl)   # trailing commas: spreadsheet export
     p = _write(tmp_path / "s.csv", "\ufeff# comment\n\n wavelength , arm,cheek,\n# another\n" + body + "\n")
     names, w, R = read_spectrum_csv(p)
     assert names == ["arm", "cheek"] and np.array_equal(w, wl) and R.shape == (2, 7)
     np.testing.assert_allclose(R[0], 0.2 + wl / 2000, atol=1e-4)
-    pct = "\r\n".join(["wl,arm"] + [f"{x},{30 + x / 100:g}" for x in wl]) + "\r\n"   # CRLF, percent
+    pct = "\r\n".join(["wl,arm"] + [f"{x},{10 + x / 20:g}" for x in wl]) + "\r\n"   # CRLF, percent
     names, w, R = read_spectrum_csv(_write(tmp_path / "p.csv", pct), percent=True)
-    np.testing.assert_allclose(R[0], (30 + wl / 100) / 100)
+    np.testing.assert_allclose(R[0], (10 + wl / 20) / 100)
 
 
 @pytest.mark.parametrize("text, percent, match", [

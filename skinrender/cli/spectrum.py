@@ -16,7 +16,10 @@ from skinrender.cli.options import RAW, add_overwrite
 from skinrender.errors import SkinrenderError
 from skinrender.optics.spectrum_fit import GEOMETRIES
 
-__all__ = ["add_spectrum_parsers", "read_spectrum_csv"]
+__all__ = ["add_spectrum_parsers", "read_spectrum_csv", "MAX_CSV_BYTES"]
+
+#: Largest spectrum CSV (bytes): 1000 wavelengths x 1000 spectra of 7-character values are 8 MB.
+MAX_CSV_BYTES = 64 << 20
 
 #: What each figure of a row is, as written into the --json file.
 UNITS = {
@@ -104,6 +107,9 @@ def read_spectrum_csv(path, *, percent: bool = False):
         raise SkinrenderError(f"spectrum file '{path}' not found; check the path")
     if not path.is_file():
         raise SkinrenderError(f"'{path}' is not a file; give a CSV file of spectra")
+    if path.stat().st_size > MAX_CSV_BYTES:
+        raise SkinrenderError(f"spectrum file '{path}' is larger than {MAX_CSV_BYTES >> 20} MiB; resample the "
+                              "spectra (at most 1000 wavelengths) or split the file")
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:
@@ -150,7 +156,7 @@ def read_spectrum_csv(path, *, percent: bool = False):
     from skinrender.optics.spectrum_fit import check_spectrum
 
     try:
-        wl, R = check_spectrum(wl, R)
+        wl, R = check_spectrum(wl, R, names)
     except SkinrenderError as exc:
         raise SkinrenderError(f"'{path}': {exc}") from None
     return names, wl, R

@@ -49,7 +49,7 @@ from skinrender.optics.layers import (DEFAULT_MODEL, SkinLayerModel, combine_nor
                                       epidermis_under_air, specular_reflectance_normal)
 
 __all__ = ["GEOMETRIES", "FIT_GRID", "PARAMETERS", "SpectrumFit", "model_table", "model_spectrum", "fit_spectra",
-           "check_spectrum"]
+           "check_spectrum", "check_skin_spectrum", "MAX_WAVELENGTHS", "MAX_SPECTRA", "MIN_RISE_450_TO_650"]
 
 #: Measurement geometries: name -> what it means.
 GEOMETRIES = {
@@ -72,6 +72,22 @@ FIT_GRID = {
 
 #: Wavelengths a spectrum must cover for its colour (CIELAB needs the visible range).
 MIN_WAVELENGTH_NM, MAX_WAVELENGTH_NM = 400.0, 700.0
+#: Most wavelengths a spectrum may have: 0.5 nm steps over 360-830 nm are 941. The model table holds
+#: 48,720 grid points per wavelength (390 kB in float64, :data:`FIT_GRID`), so 1000 wavelengths are 390 MB; 47,001
+#: would be 18 GB.
+MAX_WAVELENGTHS = 1000
+#: Most spectra one fit takes (the Xiao et al. 2016 database, the largest the tests read, has 4392).
+MAX_SPECTRA = 100_000
+
+#: Plausibility of a skin spectrum (:func:`check_skin_spectrum`): reflectance above 0 over 400-700 nm, and
+#: rising from 450 to 650 nm by at least this factor. Measured skin of every type rises there: melanin and
+#: hemoglobin absorb far more at 450 nm than at 650 nm (S. L. Jacques, Phys. Med. Biol. 58 (2013) R37; in vivo
+#: spectra from light to dark skin: G. Zonios, J. Bykowski, N. Kollias, J. Invest. Dermatol. 117 (2001)
+#: 1452-1457). In the 4392 measured spectra of Xiao et al. 2016 (Opt. Express 24, 14934; scripts/xiao2016.py)
+#: R(650)/R(450) is 1.44 to 4.3 and the least reflectance over 400-700 nm is 0.011 (measured here); the layer
+#: model over its whole fit grid gives 1.31 or more. A flat "spectrum" (a white or grey reference, a constant)
+#: has 1.0.
+MIN_RISE_450_TO_650 = 1.1
 
 
 @dataclass(frozen=True)
@@ -93,12 +109,18 @@ class SpectrumFit:
         return {name: float(getattr(self, name)[i]) for name in (*PARAMETERS, "rms", "delta_e_2000")}
 
 
-def check_spectrum(wavelength_nm, reflectance) -> tuple[np.ndarray, np.ndarray]:
-    """(wavelength (W,), reflectance (N, W)) as float64, or a SkinrenderError that says what to fix."""
+def check_spectrum(wavelength_nm, reflectance, names=None) -> tuple[np.ndarray, np.ndarray]:
+    """(wavelength (W,), reflectance (N, W)) as float64, or a SkinrenderError that says what to fix: the sizes
+    (at most :data:`MAX_WAVELENGTHS` and :data:`MAX_SPECTRA`), the wavelengths, the values, and that each is a
+    skin spectrum (:func:`check_skin_spectrum`; ``names``: the spectra's names for its message)."""
     wl = np.asarray(wavelength_nm, dtype=np.float64)
     R = np.atleast_2d(np.asarray(reflectance, dtype=np.float64))
     if wl.ndim != 1 or wl.size < 5 or R.ndim != 2 or R.shape[-1] != wl.size:
         raise SkinrenderError("a spectrum needs at least 5 wavelengths, one reflectance per wavelength")
+    if wl.size > MAX_WAVELENGTHS or len(R) > MAX_SPECTRA:
+        raise SkinrenderError(f"{wl.size} wavelengths x {len(R)} spectra is more than the fit takes (at most "
+                              f"{MAX_WAVELENGTHS} wavelengths, e.g. 1 or 5 nm steps, and {MAX_SPECTRA} spectra); "
+                              "resample the spectra or split the file")
     if not (np.all(np.isfinite(wl)) and np.all(np.diff(wl) > 0)):
         raise SkinrenderError("wavelengths must be finite and strictly increasing (nm)")
     if wl[0] > MIN_WAVELENGTH_NM or wl[-1] < MAX_WAVELENGTH_NM or wl[0] < 360.0 or wl[-1] > 830.0:
@@ -107,7 +129,33 @@ def check_spectrum(wavelength_nm, reflectance) -> tuple[np.ndarray, np.ndarray]:
     if not np.all(np.isfinite(R)) or R.min() < 0 or R.max() > 1:
         hint = " (it looks like percent: divide by 100)" if np.any(R[np.isfinite(R)] > 1.5) else ""
         raise SkinrenderError(f"reflectance must be a fraction in [0, 1]{hint}")
+    check_skin_spectrum(wl, R, names)
     return wl, R
+
+
+def check_skin_spectrum(wavelength_nm, reflectance, names=None) -> None:
+    """Refuse what cannot be a skin reflectance spectrum (:data:`MIN_RISE_450_TO_650`, with its sources): a value
+    of 0 over 400-700 nm, or no rise from 450 to 650 nm. ``wavelength_nm`` (W,) must cover 400-700 nm,
+    ``reflectance`` (N, W) lie in [0, 1] (:func:`check_spectrum`)."""
+    wl, R = np.asarray(wavelength_nm, np.float64), np.atleast_2d(np.asarray(reflectance, np.float64))
+    visible = (wl >= MIN_WAVELENGTH_NM) & (wl <= MAX_WAVELENGTH_NM)
+    r450 = np.array([np.interp(450.0, wl, r) for r in R])
+    r650 = np.array([np.interp(650.0, wl, r) for r in R])
+    dark = R[:, visible].min(axis=1) <= 0
+    flat = ~dark & (r650 < MIN_RISE_450_TO_650 * r450)
+    if not (dark.any() or flat.any()):
+        return
+    i = int(np.argmax(dark | flat))
+    name = f"'{names[i]}'" if names is not None else f"{i + 1}"
+    if dark[i]:
+        why = "its reflectance reaches 0 within 400-700 nm (measured skin reflects at least 1 % there)"
+    else:
+        why = (f"its reflectance at 650 nm is {r650[i]:.3g}, {r650[i] / r450[i] if r450[i] > 0 else np.inf:.2f} "
+               f"times that at 450 nm ({r450[i]:.3g}); skin of every type reflects at least "
+               f"{MIN_RISE_450_TO_650:g} times more at 650 nm (1.44 or more in the 4392 measured spectra of Xiao "
+               "et al. 2016)")
+    raise SkinrenderError(f"spectrum {name} is not a skin spectrum: {why}; check that the column is a skin "
+                          "measurement (not a reference tile, a background or a blank) in reflectance")
 
 
 def _check_geometry(geometry: str) -> str:
