@@ -421,10 +421,20 @@ def _circular_spread(times, duration):
     return float(duration - gaps.max())
 
 
+def wait_js(page, expression: str, timeout_ms: int = 20000) -> None:
+    """Wait until ``expression`` is truthy in the page.  Playwright's ``wait_for_function`` polls through ``eval``,
+    which the survey's Content-Security-Policy (skinrender.study.serve) forbids; ``evaluate`` is not subject to it."""
+    for _ in range(timeout_ms // 50):
+        if page.evaluate(expression):
+            return
+        page.wait_for_timeout(50)
+    raise TimeoutError(f"waited {timeout_ms} ms for {expression}")
+
+
 def _do_trial(page, rng, fail_attention, log, shot):
     """Answer one trial: wait for the three clips to play, measure their sync, choose, submit."""
-    page.wait_for_function("Array.from(document.querySelectorAll('.sr-videos video'))"
-                           ".every(v => !v.paused && v.currentTime > 0.1)", timeout=20000)
+    wait_js(page, "Array.from(document.querySelectorAll('.sr-videos video'))"
+                  ".every(v => !v.paused && v.currentTime > 0.1)")
     spreads = []
     for _ in range(6):
         st = page.evaluate("Array.from(document.querySelectorAll('.sr-videos video'), "
@@ -471,7 +481,7 @@ def _participant(browser, url, rng, fail_attention, tmp, shot=None):
         elif page.locator("button.jspsych-btn").count():
             page.locator("button.jspsych-btn").first.click()
         page.wait_for_timeout(40)
-    page.wait_for_function("document.getElementById('upload-status').dataset.state", timeout=20000)
+    wait_js(page, "document.getElementById('upload-status').dataset.state")
     status = page.locator("#upload-status").get_attribute("data-state")
     code = page.inner_text("#completion-code")
     with page.expect_download() as dl:

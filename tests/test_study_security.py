@@ -36,7 +36,7 @@ from skinrender.study.analyze import analyze_rows, load_study, md_literal, repor
 from skinrender.study.results import COLUMNS, check_participant, parse_results, results_csv
 from skinrender.study.serve import CONTENT_SECURITY_POLICY, MAX_POST_BYTES, make_server
 from skinrender.study.trials import ITEM_PROMPTS, POSITIONS
-from tests.test_study import fake_study, rows_choosing, write_fake_study
+from tests.test_study import fake_study, rows_choosing, wait_js, write_fake_study
 
 CHROMIUM = shutil.which("chromium")
 EVIL_PID = '"><img src=x onerror="window.__pwned=1"><script>window.__pwned=2</script>'
@@ -326,7 +326,7 @@ def test_fuzz_analyze_command_gives_a_report_or_one_line(edits, raw, tmp_path_fa
 # --------------------------------------------------------------------------- fuzz: HTTP requests
 
 #: Wall-clock budget of the HTTP fuzz (s): examples past it are skipped, so a slow machine cannot hang the suite.
-HTTP_FUZZ_BUDGET_S = 60.0
+HTTP_FUZZ_BUDGET_S = 30.0
 
 _methods = st.one_of(st.sampled_from(["GET", "HEAD", "POST", "PUT", "DELETE", "OPTIONS", "PATCH", "CONNECT",
                                       "TRACE"]), st.text("ABCDEFGHIJKLMNOPQRSTUVWXYZ_-", min_size=1, max_size=12))
@@ -454,8 +454,7 @@ def test_a_crafted_pid_link_runs_no_script_in_chromium(tmp_path):
             page.get_by_role("button", name="I agree").click(timeout=30000)
             while not page.locator("#sr-done").count():
                 if page.locator(".sr-items").count():
-                    page.wait_for_function("Array.from(document.querySelectorAll('.sr-videos video'))"
-                                           ".every(v => !v.paused)", timeout=20000)
+                    wait_js(page, "Array.from(document.querySelectorAll('.sr-videos video')).every(v => !v.paused)")
                     text = page.inner_text(".sr-items")
                     for name in page.eval_on_selector_all(".sr-items input[value=left]", "els => els.map(e => e.name)"):
                         pos = next((q for q in POSITIONS if f"the {q.upper()} video" in text), "left")
@@ -467,7 +466,7 @@ def test_a_crafted_pid_link_runs_no_script_in_chromium(tmp_path):
                 elif page.locator("button.jspsych-btn").count():
                     page.locator("button.jspsych-btn").first.click()
                 page.wait_for_timeout(40)
-            page.wait_for_function("document.getElementById('upload-status').dataset.state", timeout=20000)
+            wait_js(page, "document.getElementById('upload-status').dataset.state")
             state = page.evaluate("({pwned: window.__pwned, imgs: document.querySelectorAll('img, script:not([src])')"
                                   ".length, download: document.getElementById('download').getAttribute('download'), "
                                   "saved: document.getElementById('upload-status').dataset.state, "

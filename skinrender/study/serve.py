@@ -78,8 +78,10 @@ class _Refused(Exception):
         self.status = status
 
 
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
+def _one_line(exc: BaseException, limit: int = 500) -> str:
+    """The message on one line, at most ``limit`` characters (it may quote a POSTed id of any length)."""
+    line = " ".join(str(exc).split()) or type(exc).__name__
+    return line if len(line) <= limit else line[:limit - 3] + "..."
 
 
 def study_site(study_dir) -> tuple[Path, dict]:
@@ -263,7 +265,7 @@ class StudyServer(ThreadingHTTPServer):
         if isinstance(exc, (ConnectionError, TimeoutError)):
             return
         print(f"skinrender: warning: a request from {client_address[0]} failed ({type(exc).__name__}: "
-              f"{_one_line(exc)[:200]}); the server goes on", file=sys.stderr, flush=True)
+              f"{_one_line(exc, 200)}); the server goes on", file=sys.stderr, flush=True)
 
 
 def make_server(study_dir, *, host: str = "127.0.0.1", port: int = 8000, quiet: bool = False,
