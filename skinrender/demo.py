@@ -18,20 +18,28 @@ paper).  Output folder::
                                        the baked perfusion map (EXR)
     avatar/sequence/                   the pulsing avatar rendered spectrally: EXR frames, sequence.json ground
                                        truth, avatar_render.json, preview.mkv (lossless)
+    summary.json                       what was made, with the settings it was made at
+
+``--quick`` (:data:`DEMO_QUICK`) runs the same steps at small sizes, few frames and few samples (a 256-pixel photo,
+4 s clips at 15 fps, the shortest the observer takes, a 64 x 64 avatar at 4 spp): about a minute once the look-up
+table is built, for CI and a first look.  Its figures are not the demo's: on a 4 s clip at 15 fps the observer
+usually finds no heart rate (it reports None), which the full demo's 10 s at 30 fps gives it.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from skinrender.errors import SkinrenderError
 from skinrender.io.atomic import json_default, atomic_dir
 from skinrender.io.outputs import output_lock, prepare_output
 from skinrender.post.animate import AnimateOptions, animate
 
-__all__ = ["run_demo", "demo_avatar", "DEMO_BPM", "DEMO_AVATAR_CLIP"]
+__all__ = ["run_demo", "demo_avatar", "DemoSettings", "DEMO_FULL", "DEMO_QUICK", "DEMO_BPM", "DEMO_AVATAR_CLIP"]
 
 DEMO_BPM = 72.0
 DEMO_CONDITIONS = ("original", "baseline", "proposed")
@@ -41,6 +49,50 @@ DEMO_AVATAR_CLIP = {"frames": 300, "fps": 30.0, "spp": 16, "resolution": (256, 2
 #: The maps are fitted on the texture at a quarter of its sides (600 x 400), the perfusion baked from three views.
 DEMO_AVATAR_MAP_SCALE = 0.25
 DEMO_AVATAR_VIEWS_DEG = (-30.0, 0.0, 30.0)
+#: Side of the square views the perfusion is baked from, in pixels.
+DEMO_AVATAR_BAKE_PX = 256
+#: scikit-image's astronaut photo is 512 x 512 pixels.
+ASTRONAUT_SIDE_PX = 512
+
+
+@dataclass(frozen=True)
+class DemoSettings:
+    """The sizes of one demo run; every step runs at any of them.
+
+    ``photo_side_px``: the astronaut photo's side (area-averaged down from 512 by an integer factor);
+    ``duration_s``, ``fps``: the photo clips; ``chart``: :func:`skinrender.render.job.render_chart_demo`'s
+    ``frames``, ``resolution``, ``spp`` (missing keys: its defaults); ``avatar_clip``: ``render_avatar``'s
+    ``frames``, ``fps``, ``spp``, ``resolution``; ``map_scale``: the fitted maps' size relative to the scan's
+    texture; ``bake_views_deg``, ``bake_resolution_px``: the perfusion bake's yaw angles and view size.
+    """
+
+    photo_side_px: int = ASTRONAUT_SIDE_PX
+    duration_s: float = 10.0
+    fps: float = 30.0
+    chart: dict = field(default_factory=dict)
+    avatar_clip: dict = field(default_factory=lambda: dict(DEMO_AVATAR_CLIP))
+    map_scale: float = DEMO_AVATAR_MAP_SCALE
+    bake_views_deg: tuple = DEMO_AVATAR_VIEWS_DEG
+    bake_resolution_px: int = DEMO_AVATAR_BAKE_PX
+
+    def __post_init__(self):
+        if ASTRONAUT_SIDE_PX % self.photo_side_px or self.photo_side_px < 64:
+            raise SkinrenderError(f"the demo photo's side must divide {ASTRONAUT_SIDE_PX} and be at least 64 "
+                                  f"pixels; got {self.photo_side_px}")
+        if not set(self.chart) <= {"frames", "resolution", "spp"}:
+            raise SkinrenderError(f"the demo chart takes frames, resolution, spp; got {sorted(self.chart)}")
+        if set(self.avatar_clip) != set(DEMO_AVATAR_CLIP):
+            raise SkinrenderError(f"the demo avatar clip takes {sorted(DEMO_AVATAR_CLIP)}; got "
+                                  f"{sorted(self.avatar_clip)}")
+
+
+#: The demo as documented (README): 10 s clips at 30 fps, the full-size photo and avatar.
+DEMO_FULL = DemoSettings()
+#: ``skinrender demo --quick``: the same steps at small sizes (4 s: the observer's shortest clip).
+DEMO_QUICK = DemoSettings(photo_side_px=256, duration_s=4.0, fps=15.0,
+                          chart={"frames": 4, "resolution": (32, 24), "spp": 4},
+                          avatar_clip={"frames": 60, "fps": 15.0, "spp": 4, "resolution": (64, 64)},
+                          map_scale=0.125, bake_resolution_px=128)
 
 
 def _side_by_side(paths, out: Path) -> None:
@@ -71,10 +123,12 @@ def _print_observer(clip: str, r: dict) -> None:
 
 
 def demo_avatar(folder, *, clip: dict = DEMO_AVATAR_CLIP, lut=None, progress: bool = True,
-                observe: bool = True) -> dict:
-    """The main job on the shipped scan, into ``folder``: bundle, maps (fitted with ``lut``, default the cached
-    full table), perfusion bake, a pulsing spectral sequence of ``clip`` (``render_avatar``'s frames, fps, spp,
-    resolution), and what the outside observer finds in its preview."""
+                observe: bool = True, map_scale: float = DEMO_AVATAR_MAP_SCALE,
+                views_deg: tuple = DEMO_AVATAR_VIEWS_DEG, bake_resolution_px: int = DEMO_AVATAR_BAKE_PX) -> dict:
+    """The main job on the shipped scan, into ``folder``: bundle, maps at ``map_scale`` of the texture (fitted with
+    ``lut``, default the cached full table), perfusion bake from ``views_deg`` at ``bake_resolution_px``, a pulsing
+    spectral sequence of ``clip`` (``render_avatar``'s frames, fps, spp, resolution), and what the outside
+    observer finds in its preview."""
     from skinrender.avatar.bundle import make_bundle
     from skinrender.avatar.maps import avatar_maps
     from skinrender.avatar.perfusion import bake_perfusion
@@ -83,8 +137,8 @@ def demo_avatar(folder, *, clip: dict = DEMO_AVATAR_CLIP, lut=None, progress: bo
 
     folder = Path(folder)
     bundle = make_bundle(copy_james_scan(folder / "scan"), licence=JAMES_LICENCE, attribution=JAMES_ATTRIBUTION)
-    avatar_maps(bundle, scale=DEMO_AVATAR_MAP_SCALE, lut=lut)
-    bake_perfusion(bundle, views=DEMO_AVATAR_VIEWS_DEG, resolution=256)
+    avatar_maps(bundle, scale=map_scale, lut=lut)
+    bake_perfusion(bundle, views=views_deg, resolution=bake_resolution_px)
     print(f"  {folder.name}/scan/: the shipped scan, its bundle, maps and perfusion written")
     rec = render_avatar(bundle, folder / "sequence", bpm=DEMO_BPM, progress=progress, **clip)
     out = {"bundle": f"{folder.name}/scan/{bundle.name}", "sequence": f"{folder.name}/sequence",
@@ -98,20 +152,33 @@ def demo_avatar(folder, *, clip: dict = DEMO_AVATAR_CLIP, lut=None, progress: bo
     return out
 
 
-def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = True, render: bool = True,
-             observe: bool = True, duration_s: float = 10.0, fps: float = 30.0) -> dict:
-    import imageio.v3 as iio
+def _astronaut(side_px: int) -> np.ndarray:
+    """scikit-image's astronaut photo (uint8 RGB), area-averaged to ``side_px`` pixels a side."""
     import skimage.data
 
+    img = skimage.data.astronaut()
+    k = img.shape[0] // side_px
+    if k == 1:
+        return img
+    blocks = img.reshape(side_px, k, side_px, k, 3).astype(np.float64).mean(axis=(1, 3))
+    return np.clip(np.rint(blocks), 0, 255).astype(np.uint8)
+
+
+def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = True, render: bool = True,
+             observe: bool = True, settings: DemoSettings = DEMO_FULL) -> dict:
+    """The demo into ``out_dir`` (module docstring) at ``settings`` (:data:`DEMO_FULL`, or :data:`DEMO_QUICK`);
+    returns the summary written to ``summary.json``."""
+    import imageio.v3 as iio
     from skinrender.post.figures import scanline_figure
     from skinrender.post.mask_figure import mask_heatmap_figure
 
     out_dir = Path(out_dir)
     prepare_output(out_dir, overwrite=overwrite)          # the output policy, skinrender.io.outputs
-    summary: dict = {"heart_rate_bpm": DEMO_BPM, "clips": {}}
+    duration_s, fps = settings.duration_s, settings.fps
+    summary: dict = {"heart_rate_bpm": DEMO_BPM, "settings": asdict(settings), "clips": {}}
     with output_lock(out_dir), atomic_dir(out_dir, overwrite=overwrite) as tmp:
         photo = tmp / "astronaut.png"
-        iio.imwrite(photo, skimage.data.astronaut())
+        iio.imwrite(photo, _astronaut(settings.photo_side_px))
         sides = {}
         for cond in DEMO_CONDITIONS:
             sides[cond] = animate(photo, tmp / f"{cond}.mkv",
@@ -150,9 +217,13 @@ def run_demo(out_dir="demo_out", *, overwrite: bool = False, progress: bool = Tr
         if render:
             from skinrender.render.job import render_chart_demo
 
-            summary["chart"] = {"folder": "chart", "frames": render_chart_demo(tmp / "chart", progress=progress)["n_frames"]}
+            chart = render_chart_demo(tmp / "chart", progress=progress, **settings.chart)
+            summary["chart"] = {"folder": "chart", "frames": chart["n_frames"]}
             print("  chart/ rendered")
-            summary["avatar"] = demo_avatar(tmp / "avatar", progress=progress, observe=observe)
+            summary["avatar"] = demo_avatar(tmp / "avatar", clip=settings.avatar_clip, progress=progress,
+                                            observe=observe, map_scale=settings.map_scale,
+                                            views_deg=settings.bake_views_deg,
+                                            bake_resolution_px=settings.bake_resolution_px)
             if observe:
                 summary["observer"]["avatar"] = summary["avatar"]["observer"]
         if observe:

@@ -8,10 +8,10 @@ __all__ = ["add_demo_parser"]
 
 
 def cmd_demo(args) -> int:
-    from skinrender.demo import run_demo
+    from skinrender.demo import DEMO_FULL, DEMO_QUICK, run_demo
 
     run_demo(args.output, overwrite=args.overwrite, progress=not args.quiet, render=not args.no_render,
-             observe=not args.no_observer)
+             observe=not args.no_observer, settings=DEMO_QUICK if args.quick else DEMO_FULL)
     return 0
 
 
@@ -23,5 +23,8 @@ def add_demo_parser(sub) -> None:
     add_overwrite(p, "a demo folder skinrender wrote")
     p.add_argument("--no-render", action="store_true", help="skip the Mitsuba renders (skin chart and avatar)")
     p.add_argument("--no-observer", action="store_true", help="skip the rPPG outside-observer check")
+    p.add_argument("--quick", action="store_true",
+                   help="the same steps at small sizes, few frames and samples (about a minute once the look-up "
+                        "table is built; for CI and a first look, not for the figures)")
     add_quiet(p)
     p.set_defaults(func=cmd_demo)
