@@ -197,7 +197,14 @@ def _fill(app, docname, source):
     source[0] = text
 
 
+def _always_reread(app, env, added, changed, removed):
+    """Pages with a generated part are read again on every build: what they say comes from pyproject.toml and the
+    source tree, which Sphinx does not watch (autodoc pages record their module files as dependencies themselves)."""
+    return [name for name in env.found_docs if name in ("architecture", "api/index")]
+
+
 def setup(app):
     app.connect("builder-inited", write_api_pages)
     app.connect("source-read", _fill)
+    app.connect("env-get-outdated", _always_reread)
     return {"parallel_read_safe": True}
