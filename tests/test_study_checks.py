@@ -94,3 +94,14 @@ def test_rows_that_are_not_answers_to_the_trial_are_one_line_errors(change, word
                        "-o", str(tmp_path / "rep")], capsys)
     assert one_line_error(rc, err) and words in err, err
     assert not (tmp_path / "rep").exists()
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--max-results", "0"], "--max-results must be a whole number >= 1"),
+    (["--max-storage-mb", "-1"], "--max-storage-mb must be a finite number > 0"),
+    (["--max-storage-mb", "nan"], "--max-storage-mb must be a finite number > 0"),
+])
+def test_serve_storage_caps_are_checked(extra, words, study_dir, capsys):
+    rc, err = run_cli(["study", "serve", str(study_dir), "--port", "0", *extra], capsys)
+    assert one_line_error(rc, err) and words in err, err
+    assert not (study_dir / "results").exists()

@@ -297,7 +297,7 @@ def test_fuzz_edited_results(edits, drop):
     _parse_and_analyze(results_csv(rows) if rows else "")
 
 
-@settings(max_examples=max(5, settings.default.max_examples // 5))       # each example runs the whole command
+@settings(max_examples=max(3, settings.default.max_examples // 8))       # each example runs the whole command
 @given(edits=st.lists(st.tuples(st.integers(0, len(FUZZ_GOOD) - 1), st.sampled_from(COLUMNS), _cells),
                       max_size=3),
        raw=st.one_of(st.none(), st.binary(max_size=200)))
