@@ -105,3 +105,10 @@ def test_serve_storage_caps_are_checked(extra, words, study_dir, capsys):
     rc, err = run_cli(["study", "serve", str(study_dir), "--port", "0", *extra], capsys)
     assert one_line_error(rc, err) and words in err, err
     assert not (study_dir / "results").exists()
+
+
+def test_simulate_caps_the_participants_before_writing(study_dir, tmp_path, capsys):
+    rc, err = run_cli(["study", "simulate", str(study_dir), "-o", str(tmp_path / "sim"), "--participants",
+                       "1000000"], capsys)
+    assert one_line_error(rc, err) and "--participants must be a whole number in [1, 10000]" in err, err
+    assert not (tmp_path / "sim").exists()

@@ -120,8 +120,8 @@ def check_participant(pid: str, rows: list[dict], public: dict) -> dict:
     lists = public["lists"]
     li = rows[0]["list_index"]
     if not 0 <= li < len(lists) or any(r["list_index"] != li for r in rows):
-        raise SkinrenderError(f"results '{rows[0].get('source', 'given')}' (participant {pid}): list_index {li} is not one list "
-                              f"of the study's {len(lists)}; wrong study or trial list")
+        raise SkinrenderError(f"results '{rows[0].get('source', 'given')}' (participant {pid}): list_index {li} is "
+                              f"not one list of the study's {len(lists)}; wrong study or trial list")
     trials = {t["trial_id"]: t for t in lists[li]["trials"]}
     seen, answers, repeated, failed, opened = set(), [], 0, 0, []
     for r in rows:

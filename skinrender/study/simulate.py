@@ -29,9 +29,9 @@ from skinrender.study.analyze import chisquare_rows
 from skinrender.study.results import results_csv
 from skinrender.study.trials import ATTENTION_BLOCK, OPEN_BLOCK, POSITIONS
 
-__all__ = ["PAPER_P_TARGET", "MAX_ALPHA", "SIMS_RANGE", "MAX_FACES", "MAX_ITEMS", "check_power_settings",
-           "choice_probabilities", "cohens_w", "simulate_participants", "write_simulated", "rejection_rate",
-           "participants_needed"]
+__all__ = ["PAPER_P_TARGET", "MAX_ALPHA", "SIMS_RANGE", "MAX_FACES", "MAX_ITEMS", "MAX_SIMULATED",
+           "check_power_settings", "choice_probabilities", "cohens_w", "simulate_participants", "write_simulated",
+           "rejection_rate", "participants_needed"]
 
 #: The proposed clip's overall share in the paper (Table 1, static avatars: 38.6 %).
 PAPER_P_TARGET = 0.386
@@ -44,6 +44,8 @@ SIMS_RANGE = (100, 100_000)
 #: Largest numbers of faces and items a power search takes (the paper: 18 faces, 5 items); more would overflow the
 #: 64-bit selection counts of a simulated study at the largest participant count.
 MAX_FACES, MAX_ITEMS = 10_000, 100
+#: Most participants ``study simulate`` writes (one CSV file each, about 50 kB for 18 faces and three experiments).
+MAX_SIMULATED = 10_000
 
 
 def _whole_in(name: str, v, lo: int, hi: int, why: str) -> int:
@@ -116,7 +118,8 @@ def _trial_rows(t: dict, base: dict, probs: dict, key: dict, rng, attention_fail
 def simulate_participants(study: dict, n_participants: int, *, p_target: float = PAPER_P_TARGET, seed: int = 0,
                           attention_fail_rate: float = 0.0) -> list[list[dict]]:
     """Rows (:mod:`skinrender.study.results`) of ``n_participants``; participant ``k`` does list ``k mod n``."""
-    n_participants = positive_int("--participants", n_participants)
+    n_participants = _whole_in("--participants", n_participants, 1, MAX_SIMULATED,
+                               "each is one results file; the paper had 40")
     fail = bounded_float("--attention-fail-rate", attention_fail_rate, 0.0, 1.0, why="a probability")
     public, key = study["public"], study["key"]["stimuli"]
     probs = {d["experiment"]: choice_probabilities(d["conditions"], d["target"], p_target)
