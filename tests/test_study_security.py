@@ -343,12 +343,15 @@ _header_values = st.one_of(st.sampled_from(["0", "-1", "1", "99999999999", "abc"
 
 @st.composite
 def requests_(draw):
-    body = draw(st.one_of(st.binary(max_size=300), st.just(FUZZ_TEXT.encode()),
-                          st.just(FUZZ_TEXT.encode()[: len(FUZZ_TEXT) // 2])))
+    body = draw(st.sampled_from([b"", FUZZ_TEXT.encode(), FUZZ_TEXT.encode()[: len(FUZZ_TEXT) // 2]])
+                | st.binary(max_size=300))
     headers = draw(st.lists(st.tuples(_header_names, _header_values), max_size=5))
-    if draw(st.booleans()):
-        headers.append(("Content-Length", str(len(body) + draw(st.sampled_from([0, 0, 1, -1, 50])))))
-    head = f"{draw(_methods)} {draw(_paths)} HTTP/1.{draw(st.integers(0, 1))}\r\n"
+    kind = draw(st.sampled_from(["upload", "upload", "get", "any"]))      # most requests are what the survey sends
+    if draw(st.booleans()) or kind == "upload":
+        headers.append(("Content-Length", str(len(body) + draw(st.sampled_from([0, 0, 0, 1, -1, 50])))))
+    method = {"upload": "POST", "get": draw(st.sampled_from(["GET", "HEAD"]))}.get(kind) or draw(_methods)
+    path = "/results" if kind == "upload" and draw(st.integers(0, 3)) else draw(_paths)
+    head = f"{method} {path} HTTP/1.{draw(st.integers(0, 1))}\r\n"
     head += "".join(f"{k}: {v}\r\n" for k, v in headers)
     return head.encode() + b"\r\n" + body
 
