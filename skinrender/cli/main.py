@@ -88,7 +88,10 @@ def _os_error_line(exc: OSError) -> str:
 
 def _run(args) -> int:
     try:
-        status = int(args.func(args) or 0)
+        try:
+            status = int(args.func(args) or 0)
+        finally:
+            interrupts.end_progress_bars()     # the line printed next starts on a fresh line, not after a bar
     except Interrupted as exc:
         print(f"skinrender: interrupted; {_one_line(exc)}", file=sys.stderr)
         return 130
