@@ -366,6 +366,32 @@ def test_cli_rerun_of_a_finished_build_skips_every_clip(built, manifest, capsys)
     assert "0 made, 0 exported, 8 skipped, 0 failed" in line and "nothing to do" in line, line
 
 
+def test_a_deleted_or_altered_clip_file_is_rebuilt_and_its_export_works(built, manifest):
+    """The completion marker lists each file with its size and SHA-256: a deleted frame of an avatar clip and a
+    same-size edit of a photo clip's master make both clips be rebuilt (not skipped), and their SCAMPS export is the
+    new master's frames."""
+    import mat73
+
+    from skinrender.batch.build import build_dataset
+    from skinrender.batch.exports import eight_bit_frames, master_path
+
+    out, _ = built
+    rows = _clips(out)
+    avatar = next(r for r in rows if r["kind"] == "avatar")
+    photo = next(r for r in rows if r["kind"] == "photo")
+    (out / avatar["folder"] / "sequence" / "frame_00003.exr").unlink()
+    mkv = out / photo["folder"] / "clip.mkv"
+    data = bytearray(mkv.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    mkv.write_bytes(bytes(data))
+    report = build_dataset(manifest, out, fmt="scamps", workers=1, progress=False)
+    assert (report["made"], report["skipped"], report["failed"]) == (2, 6, 0), report
+    for r in (avatar, photo):
+        x = np.asarray(mat73.loadmat(str(out / f"scamps/P{int(r['subject']):06d}.mat"))["Xsub"])
+        expected = np.stack(list(eight_bit_frames(master_path(out / r["folder"], r["kind"]), int(r["seed"]))))
+        assert np.array_equal(np.rint(x * 255.0).astype(np.uint8), expected)
+
+
 # --------------------------------------------------------------------------- an external scheduler
 
 def _free_port() -> int:
@@ -374,24 +400,53 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _cluster_certificate(folder: Path) -> tuple[Path, Path]:
+    """The README's recipe: one self-signed certificate for the cluster (CA and member at once) and its key."""
+    cert, key = folder / "cluster.pem", folder / "cluster.key"
+    if shutil.which("openssl"):
+        subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:3072", "-nodes", "-days", "30", "-subj",
+                        "/CN=dask-cluster", "-keyout", str(key), "-out", str(cert)], check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    else:                               # what openssl would make, by Dask's own recipe
+        from distributed.security import Security
+
+        sec = Security.temporary()
+        cert.write_text(sec.tls_ca_file)
+        key.write_text(sec.tls_client_key)
+    key.chmod(0o600)
+    return cert, key
+
+
 @pytest.fixture
 def external_scheduler(tmp_path):
-    """``dask scheduler`` and one ``dask worker`` (one thread) from this environment, on free local ports."""
+    """``dask scheduler`` and one ``dask worker`` (one thread) from this environment, on free local ports, started
+    as the README's cluster recipe says: TLS with the cluster's certificate, no HTTP routes. Yields the address
+    and the certificate options for `dataset build`."""
+    from dask.distributed import Client
+    from distributed.security import Security
+
     dask = Path(sys.executable).with_name("dask")
+    cert, key = _cluster_certificate(tmp_path)
+    tls = ["--tls-ca-file", str(cert), "--tls-cert", str(cert), "--tls-key", str(key)]
     port = _free_port()
-    addr = f"tcp://127.0.0.1:{port}"
+    addr = f"tls://127.0.0.1:{port}"
+    env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__HTTP__ROUTES": "[]",
+           "DASK_DISTRIBUTED__WORKER__HTTP__ROUTES": "[]"}
     logs = [open(tmp_path / n, "w") for n in ("scheduler.log", "worker.log")]
-    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--no-dashboard"], stdout=logs[0], stderr=subprocess.STDOUT)]
+    procs = [subprocess.Popen([str(dask), "scheduler", "--protocol", "tls", "--host", "127.0.0.1", "--port",
+                               str(port), "--no-dashboard", "--dashboard-address", "127.0.0.1:0", *tls],
+                              stdout=logs[0], stderr=subprocess.STDOUT, env=env)]
     try:
         procs.append(subprocess.Popen([str(dask), "worker", addr, "--nthreads", "1", "--nworkers", "1",
-                                       "--host", "127.0.0.1", "--no-dashboard"], stdout=logs[1],
-                                      stderr=subprocess.STDOUT))
-        from dask.distributed import Client
-
-        with Client(addr, timeout="60s") as c:
+                                       "--host", "127.0.0.1", "--no-dashboard", "--dashboard-address",
+                                       "127.0.0.1:0", *tls], stdout=logs[1], stderr=subprocess.STDOUT, env=env))
+        sec = Security(tls_ca_file=str(cert), tls_client_cert=str(cert), tls_client_key=str(key),
+                       require_encryption=True)
+        with Client(addr, security=sec, timeout="60s") as c:
             c.wait_for_workers(1, timeout=60)
-        yield addr
+        with pytest.raises(OSError):              # the recipe's scheduler refuses a client without the key
+            Client(addr.replace("tls://", "tcp://"), timeout=3)
+        yield addr, tls
     finally:
         for p in reversed(procs):
             p.terminate()
@@ -409,6 +464,7 @@ def test_build_on_an_external_scheduler_reports_failed_clips(external_scheduler,
     import imageio.v3 as iio
 
     from skinrender.batch.build import build_dataset
+    from skinrender.batch.cluster import TLSFiles
 
     yy, xx = np.mgrid[:64, :64]
     iio.imwrite(sources / "wall.png", np.stack([90 + xx, 110 + yy, 80 + xx // 2], -1).astype(np.uint8))
@@ -416,10 +472,11 @@ def test_build_on_an_external_scheduler_reports_failed_clips(external_scheduler,
     m = _manifest(sources, rates, clips=4, name="external", axes=axes, retries=1)
     m["sources"][1] = {"id": "wall", "kind": "photo", "path": "wall.png"}
     out = tmp_path / "ext"
-    report = build_dataset(_write(sources, "external.json", m), out, fmt="scamps", scheduler=external_scheduler,
-                           progress=False)
+    address, tls = external_scheduler
+    report = build_dataset(_write(sources, "external.json", m), out, fmt="scamps", scheduler=address,
+                           progress=False, tls=TLSFiles(tls[1], tls[3], tls[5]))
     assert (report["made"], report["failed"]) == (2, 2), report
-    assert report["cluster"] == f"scheduler {external_scheduler}"
+    assert report["cluster"] == f"scheduler {address}"
     assert sorted(q.name for q in (out / "scamps").iterdir()) == ["P000001.mat", "P000002.mat"]
     assert [f["subject"] for f in report["failed_clips"]] == [3, 4]
     assert all("face" in f["error"] for f in report["failed_clips"]), report["failed_clips"]

@@ -234,7 +234,7 @@ def test_the_local_cluster_is_closed_to_other_processes_and_serves_no_http():
     from distributed import Client
     from distributed.security import Security
 
-    from skinrender.batch.cluster import local_cluster
+    from skinrender.batch.cluster import local_cluster, remote_client
 
     with local_cluster(1) as (client, desc):
         address = client.scheduler.address
@@ -246,6 +246,9 @@ def test_the_local_cluster_is_closed_to_other_processes_and_serves_no_http():
                 Client(intruder, timeout=3)
         with pytest.raises(OSError):
             Client(address, security=Security.temporary(), timeout=3)
+        with pytest.raises(SkinrenderError, match="TLS handshake failed"):       # as `--scheduler` says it
+            with remote_client(address, Security.temporary()):
+                pass
         info = client.scheduler_info()["workers"]
         comm = {port} | {int(a.rsplit(":", 1)[1]) for a in info} | \
             {int(w["nanny"].rsplit(":", 1)[1]) for w in info.values()}

@@ -21,6 +21,7 @@ import contextlib
 import ipaddress
 import logging
 import ssl
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -64,7 +65,11 @@ def _memory_limit(workers: int):
 @contextlib.contextmanager
 def local_cluster(workers: int) -> Iterator[tuple[Client, str]]:
     """``(client, description)`` of a closed local cluster (module docstring), shut down on exit."""
-    sec = Security.temporary()
+    try:
+        sec = Security.temporary()
+    except ImportError:
+        raise SkinrenderError("the local cluster's TLS needs the cryptography package; install it "
+                              "(pip install cryptography) or reinstall skinrender") from None
     common = {"host": "127.0.0.1", "protocol": "tls://", "security": sec, "dashboard": False,
               "dashboard_address": None}
     worker = {"cls": Nanny, "options": {**common, "nthreads": 1, "worker_class": ClosedWorker,
@@ -146,11 +151,12 @@ def scheduler_security(tls: TLSFiles | None) -> Security:
 @contextlib.contextmanager
 def remote_client(address: str, sec: Security) -> Iterator[tuple[Client, str]]:
     """``(client, description)`` connected to a running scheduler within :data:`CONNECT_TIMEOUT_S`."""
+    t0 = time.monotonic()
     try:
-        client = Client(address, security=sec, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, ssl.SSLError, ValueError, TypeError) as exc:
-        why = "the TLS handshake failed (the scheduler does not accept these certificates, or they are not its " \
-              "cluster's)" if isinstance(exc, ssl.SSLError) else f"no answer within {CONNECT_TIMEOUT_S:g} s"
+        client = Client(address, security=sec, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, ssl.SSLError, ValueError, TypeError):
+        why = f"no answer within {CONNECT_TIMEOUT_S:g} s" if time.monotonic() - t0 >= CONNECT_TIMEOUT_S else \
+            "the connection was refused, or the TLS handshake failed (these certificates are not its cluster's)"
         raise SkinrenderError(f"cannot reach the Dask scheduler at '{address}': {why}; check that it runs, its "
                               "address and the certificates") from None
     with client:
