@@ -948,10 +948,23 @@ _ACCEPTED_COLUMNS = (f"time column one of {TIME_COLUMNS_S} (seconds) or {TIME_CO
                      f"value column one of {VALUE_COLUMNS}")
 
 
+#: Largest recording CSV (bytes): an hour at 1 kHz with 20-byte rows is 72 MB.
+MAX_RECORDING_BYTES = 128 << 20
+
+
+def _row_text(row: list[str], limit: int = 80) -> str:
+    """A row for a message, shortened to about ``limit`` characters."""
+    r = repr(row)
+    return r if len(r) <= limit else r[: limit - 5] + " ...]"
+
+
 def _csv_table(path: Path) -> tuple[list[int], list[list[str]]]:
     """Line numbers and rows of a recording's CSV, comments (``#``) and blank lines skipped; the delimiter is
-    ``,``, else ``;`` or tab when the header line uses it."""
+    ``,``, else ``;`` or tab when the header line uses it. At most :data:`MAX_RECORDING_BYTES`."""
     try:
+        if path.stat().st_size > MAX_RECORDING_BYTES:
+            raise SkinrenderError(f"pulse recording {str(path)!r} is larger than {MAX_RECORDING_BYTES >> 20} MiB; "
+                                  "give a CSV of time and value, resampled or cut to the part you need")
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise SkinrenderError(f"cannot read pulse recording {str(path)!r}: {exc}") from None
@@ -962,7 +975,12 @@ def _csv_table(path: Path) -> tuple[list[int], list[list[str]]]:
     delim = ","
     if "," not in header_line:
         delim = ";" if ";" in header_line else ("\t" if "\t" in header_line else ",")
-    return [n for n, _ in lines], list(csv.reader([ln for _, ln in lines], delimiter=delim))
+    reader = csv.reader([ln for _, ln in lines], delimiter=delim)
+    try:
+        return [n for n, _ in lines], list(reader)
+    except csv.Error as exc:                 # a field over csv's limit (128 kB), ...
+        raise SkinrenderError(f"pulse recording {str(path)!r}, line {lines[reader.line_num - 1][0]}: {exc}; fix "
+                              "the line") from None
 
 
 def _csv_columns(path: Path, header_row: list[str]) -> tuple[int, float, int]:
@@ -1038,15 +1056,18 @@ def read_pulse_csv(csv_path):
     t_list, v_list = [], []
     for line_no, row in zip(line_numbers[1:], rows[1:]):
         if len(row) <= max(i_t, i_v):
-            raise SkinrenderError(f"pulse recording {str(path)!r}, line {line_no}: too few columns in {row}")
+            raise SkinrenderError(f"pulse recording {str(path)!r}, line {line_no}: too few columns in "
+                                  f"{_row_text(row)}")
         try:
             tv, vv = float(row[i_t]), float(row[i_v])
         except ValueError:
             raise SkinrenderError(
-                f"pulse recording {str(path)!r}, line {line_no}: non-numeric entry in {row}; time and value must be numbers"
+                f"pulse recording {str(path)!r}, line {line_no}: non-numeric entry in {_row_text(row)}; time and "
+                "value must be numbers"
             ) from None
         if not (math.isfinite(tv) and math.isfinite(vv)):
-            raise SkinrenderError(f"pulse recording {str(path)!r}, line {line_no}: NaN or infinite entry in {row}")
+            raise SkinrenderError(f"pulse recording {str(path)!r}, line {line_no}: NaN or infinite entry in "
+                                  f"{_row_text(row)}")
         t_list.append(tv * scale)
         v_list.append(vv)
     t = np.asarray(t_list)
