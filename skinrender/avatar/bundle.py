@@ -58,6 +58,8 @@ MAP_RATIO_EXPONENTS = range(-4, 3)
 TEXTURE_SIDE_RANGE = (16, 16384)
 TEXTURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
 MAP_SUFFIXES = (".exr", ".png")
+#: Largest bundle file (bytes) read: a bundle is a few hundred bytes of JSON.
+MAX_BUNDLE_BYTES = 1 << 20
 
 
 def schema_path() -> Path:
@@ -377,27 +379,42 @@ def _check_maps(data: dict, folder: Path, report: Report, tex_shape: tuple[int, 
 
 def validate_bundle(path: str | os.PathLike) -> Report:
     """Validate the bundle file ``path``; returns a :class:`Report` (never raises for bad content)."""
+    return _validated(path)[0]
+
+
+def _validated(path: str | os.PathLike) -> tuple[Report, object]:
+    """The :class:`Report` of the bundle file ``path`` and the content it judged (read once, so that what is
+    loaded is what was checked, even if the file changes meanwhile)."""
     p = Path(path)
     report = Report(str(path))
     data, why = _read_bundle_json(p)
     if why:
         report.add("$", why)
-        return report
-    return validate_bundle_data(data, p.parent, report)
+        return report, None
+    return validate_bundle_data(data, p.parent, report), data
 
 
 def _read_bundle_json(p: Path) -> tuple[object, str | None]:
-    """``(parsed JSON, None)``, or ``(None, why)`` for a file that cannot be looked up, read or parsed."""
+    """``(parsed JSON, None)``, or ``(None, why)`` for a file that cannot be looked up, read or parsed, or is
+    larger than :data:`MAX_BUNDLE_BYTES`."""
     try:
-        text = p.read_text(encoding="utf-8")
+        if p.exists() and not p.is_dir() and not p.is_file():       # opening a pipe would wait for a writer
+            return None, "it is not a regular file (a pipe or a device); give the bundle's .json file"
+        with p.open("rb") as fh:
+            raw = fh.read(MAX_BUNDLE_BYTES + 1)
     except FileNotFoundError:
         return None, "the file does not exist; check the path"
     except IsADirectoryError:
         return None, "it is a folder; give the bundle's .json file"
-    except UnicodeDecodeError as exc:
-        return None, f"not UTF-8 text (byte {exc.start}); save the bundle as UTF-8 JSON"
     except (OSError, RuntimeError, ValueError) as exc:
         return None, f"the file cannot be read: {_path_trouble(exc)}"
+    if len(raw) > MAX_BUNDLE_BYTES:
+        return None, (f"the file is larger than {MAX_BUNDLE_BYTES >> 20} MiB; a bundle is a small JSON file "
+                      "naming its mesh, texture and maps: give the bundle's .json file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return None, f"not UTF-8 text (byte {exc.start}); save the bundle as UTF-8 JSON"
     try:
         return json.loads(text), None
     except json.JSONDecodeError as exc:
@@ -455,12 +472,11 @@ class Bundle:
 
 def load_bundle(path: str | os.PathLike) -> Bundle:
     """Validate and load a bundle; raises :class:`SkinrenderError` listing every error."""
-    report = validate_bundle(path)
+    report, data = _validated(path)
     if not report.ok:
         raise SkinrenderError(f"avatar bundle '{path}' is not usable: " + "; ".join(map(str, report.errors)) +
                               "; fix these (run `skinrender validate-asset` to check again)")
     p = Path(path)
-    data = json.loads(p.read_text(encoding="utf-8"))
     folder = p.parent
     maps = {n: ((folder / s["path"]).resolve(), s.get("channel")) for n, s in (data.get("maps") or {}).items()}
     return Bundle(p, data, (folder / data["mesh"]["path"]).resolve(), (folder / data["texture"]["path"]).resolve(),
