@@ -26,14 +26,20 @@ FUNDAMENTAL_REL = 0.02
 SECOND_HARMONIC_MAX = 0.05
 
 
-def harmonics(g: np.ndarray, fps: float, f0_hz: float) -> tuple[float, float]:
+def harmonics(g: np.ndarray, fps: float, f0_hz: float, *, with_error: bool = False):
     """Amplitudes of the fundamental ``f0_hz`` and its 2nd harmonic in ``g`` (least squares with a mean and a linear
-    drift, so a clip need not hold whole periods)."""
+    drift, so a clip need not hold whole periods); ``with_error``: also the standard error of an amplitude, from the
+    residual (``sigma sqrt(2 / T)``: the dither's noise on the region's mean limits what a test can resolve)."""
+    g = np.asarray(g, np.float64)
     t = np.arange(len(g)) / fps
     w = 2 * np.pi * f0_hz * t
     x = np.stack([np.ones_like(t), t, np.cos(w), np.sin(w), np.cos(2 * w), np.sin(2 * w)], 1)
-    c = np.linalg.lstsq(x, np.asarray(g, np.float64), rcond=None)[0]
-    return float(np.hypot(c[2], c[3])), float(np.hypot(c[4], c[5]))
+    c = np.linalg.lstsq(x, g, rcond=None)[0]
+    a1, a2 = float(np.hypot(c[2], c[3])), float(np.hypot(c[4], c[5]))
+    if not with_error:
+        return a1, a2
+    sigma = float(np.std(g - x @ c, ddof=x.shape[1]))
+    return a1, a2, sigma * np.sqrt(2.0 / len(g))
 
 
 def cv2_green_means(path, region: np.ndarray) -> np.ndarray:
@@ -60,8 +66,9 @@ def master_green_means(path, region: np.ndarray) -> np.ndarray:
 
 def _assert_reads_like_the_master(out8, master_g, region, fps, f0_hz, what):
     m1, m2 = harmonics(master_g, fps, f0_hz)
-    a1, a2 = harmonics(cv2_green_means(out8, region), fps, f0_hz)
+    a1, a2, se = harmonics(cv2_green_means(out8, region), fps, f0_hz, with_error=True)
     assert m1 > 0 and m2 / m1 < 0.01, (what, m1, m2)               # the master carries the sine alone
+    assert se / m1 < FUNDAMENTAL_REL / 3, (what, se, m1)          # the clip resolves the bounds (3 standard errors)
     assert abs(a1 / m1 - 1) <= FUNDAMENTAL_REL, (what, a1, m1)
     assert a2 / a1 <= SECOND_HARMONIC_MAX, (what, a1, a2)
     return m1, a1, a2
@@ -128,13 +135,16 @@ def sphere(tmp_path_factory, fast_lut):
 @pytest.mark.parametrize("bpm", AVATAR_RATES)
 def test_avatar_preview_reads_through_opencv_like_the_master(sphere, tmp_path, bpm):
     """The default preview (8-bit, dithered with the render's seed) against its 16-bit master, which without the
-    denoiser is exactly the tone-mapped EXR frames (skinrender.avatar.render.tone_map)."""
+    denoiser is exactly the tone-mapped EXR frames (skinrender.avatar.render.tone_map).  The sphere's skin covers
+    far fewer pixels than the photo's face, so the clip is 10 s and the blood change 0.08 per unit pulse std (the
+    bound is 0.1): a pulse of about 0.4 code values, below one as on the photo, that the dither noise on the
+    region's mean lets the test resolve to better than 1 %."""
     from skinrender.avatar.render import render_avatar, tone_map
     from skinrender.io.exr import read_exr
 
     out = tmp_path / "seq"
-    r = render_avatar(sphere, out, frames=150, fps=30.0, bpm=bpm, waveform="sine", spp=4, resolution=(48, 48),
-                      seed=7, denoise=False, progress=False)
+    r = render_avatar(sphere, out, frames=300, fps=30.0, bpm=bpm, waveform="sine", spp=4, resolution=(64, 64),
+                      seed=7, denoise=False, progress=False, amplitude=0.08)
     prev = r["preview"]
     assert prev["bits_per_channel"] == 8 and prev["dither"]["seed"] == 7 and prev["pix_fmt"] == "bgr0"
     assert open_source(out / "preview.mkv").bit_depth == 8
