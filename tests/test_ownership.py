@@ -165,3 +165,23 @@ def test_overwrite_refuses_an_output_edited_to_the_same_length(tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "changed since" in lines[0], r.stderr
     assert (tmp_path / "m.png").read_bytes() == bytes(data)
+
+
+def test_a_folder_that_differs_in_names_or_sizes_is_judged_without_hashing(tmp_path, monkeypatch):
+    """Hashing is for what a listing cannot tell apart: a file added or resized is found at once, however large."""
+    from skinrender.io import outputs
+
+    d = tmp_path / "frames"
+    d.mkdir()
+    (d / "frame_00000.png").write_bytes(b"x" * 10)
+    record_output(d)
+    (d / "big.mkv").write_bytes(b"y" * 1000)                      # the user's large file
+
+    def no_hashing(*args):
+        raise AssertionError("hashed a file")
+
+    monkeypatch.setattr(outputs, "_digest", no_hashing)
+    assert why_not_owned(d) == "files were added, removed or changed since"
+    (d / "big.mkv").unlink()
+    (d / "frame_00000.png").write_bytes(b"x" * 11)
+    assert why_not_owned(d) == "files were added, removed or changed since"

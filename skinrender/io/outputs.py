@@ -99,17 +99,31 @@ def _is_record(entry) -> bool:
             and re.fullmatch(r"[0-9a-f]{64}", digest) is not None)
 
 
-def _snapshot(folder: Path, reuse: bool = False) -> dict[str, dict]:
-    """Relative path -> :func:`file_record` of every file and symbolic link under ``folder`` (links are never
-    followed), leaving out the manifest and skinrender's temporary files."""
+def _walk(folder: Path) -> dict[str, Path]:
+    """Relative path -> path of every file and symbolic link under ``folder`` (links are never followed), leaving
+    out the manifest and skinrender's temporary files."""
     out = {}
     for dirpath, dirnames, filenames in os.walk(folder):
         for name in filenames + [d for d in dirnames if os.path.islink(os.path.join(dirpath, d))]:
             p = Path(dirpath) / name
-            if name == MANIFEST or is_partial_name(name):
-                continue
-            out[p.relative_to(folder).as_posix()] = file_record(p, reuse=reuse)
+            if name != MANIFEST and not is_partial_name(name):
+                out[p.relative_to(folder).as_posix()] = p
     return dict(sorted(out.items()))
+
+
+def _snapshot(folder: Path, reuse: bool = False) -> dict[str, dict]:
+    """Relative path -> :func:`file_record` of every file and symbolic link under ``folder`` (:func:`_walk`)."""
+    return {rel: file_record(p, reuse=reuse) for rel, p in _walk(folder).items()}
+
+
+def _same_listing(files: dict, folder: Path) -> bool:
+    """Whether ``folder`` holds the names, kinds and sizes the records ``files`` list (no file is hashed: a
+    folder that differs in these is told apart at once, however large its files)."""
+    found = _walk(folder)
+    if set(found) != set(files):
+        return False
+    return all(("link" in files[rel]) if p.is_symlink() else files[rel].get("size") == p.lstat().st_size
+               for rel, p in found.items())
 
 
 def _read_json(path: Path) -> dict:
@@ -148,7 +162,8 @@ def why_not_owned(target: str | os.PathLike) -> str | None:
             return "it has no record of skinrender's"
         if not all(_is_record(v) for v in files.values()):
             return _OLD_RECORD
-        return None if files == _snapshot(target) else "files were added, removed or changed since"
+        same = _same_listing(files, target) and files == _snapshot(target)
+        return None if same else "files were added, removed or changed since"
     if target.is_file():
         files = _read_json(target.parent / REGISTRY).get("files")
         entry = files.get(target.name) if isinstance(files, dict) else None
