@@ -11,10 +11,16 @@ animation of the astronaut (learned mask, data waveform, gamma 0.15) it recovers
 with SQI 0.26-0.59 against 0.11 for the unanimated clip, and so does open-rppg's default FacePhys.rlap
 (58.4/89.5/120.2) (``benchmarks/observer_figures.py``).
 
-The networks take 8-bit frames.  A skinrender clip holds a pulse below one 8-bit
-code value in 16 bits; :func:`observe_video` therefore reduces it to 8 bits with
-TPDF dither (``media.quantize``), as sensor noise would in a camera. Without any
-dither a constant photo plus a sub-LSB change rounds back to the constant photo.
+**Read as users read** (issue 22).  Each network runs through open-rppg's own front door:
+``Model.process_video(path)`` on the file (PyAV's ``rgb24`` frames, FFmpeg's default conversion, and open-rppg's
+own BlazeFace detector, Kalman-filtered box and crop), or ``Model.process_video_tensor`` on a frame folder's frames
+read with plain ``cv2.imread``; the project applies no dither and no crop of its own.  Only the HRV that
+``Model.hr()`` adds is left out: after the front door, the same collected signal is asked for its rate with
+``return_hrv=False`` (HeartPy's HRV fails on some clean clips inside the same ``try`` as the rate, which then reads
+SQI 0).  :func:`read_clip` decodes a clip for POS and the other frame-based observers with plain
+``cv2.VideoCapture`` (8-bit BGR, turned to RGB), no dither.  An 8-bit clip (skinrender's default, TPDF-dithered when
+written) reads exactly; a 16-bit master reads through the decoder's own conversion, which distorts a
+sub-code-value pulse (:data:`skinrender.io.media.SIXTEEN_BIT_READING`).
 """
 
 from __future__ import annotations
@@ -27,8 +33,17 @@ import numpy as np
 
 from skinrender.errors import SkinrenderError
 
-__all__ = ["DEFAULT_OBSERVER", "FOLDER_DEFAULT_FPS", "check_frames", "face_crops", "observe_frames", "observe_video",
-           "OBSERVER_MODELS", "read_clip"]
+__all__ = ["DEFAULT_OBSERVER", "FOLDER_DEFAULT_FPS", "READING", "check_frames", "face_crops", "observe_frames",
+           "observe_file", "observe_video", "OBSERVER_MODELS", "read_clip"]
+
+#: How :func:`observe_video` and the panel read a clip (``observe --panel`` prints it, results carry it).
+READING = {
+    "decoder": "plain cv2.VideoCapture (8-bit BGR from FFmpeg's conversion; frame folders: cv2.imread), no dither "
+               "of skinrender's",
+    "networks": "open-rppg's own front door: Model.process_video on the file (PyAV rgb24, its own BlazeFace detector "
+                "and crop; frame folders: Model.process_video_tensor), the rate asked for without HRV",
+    "POS": "the cv2-decoded frames, cropped as open-rppg places its box (skinrender.analysis.observer.face_crops)",
+}
 
 DEFAULT_OBSERVER = "EfficientPhys.rlap"
 OBSERVER_MODELS = ("FacePhys.rlap", "PhysNet.rlap", "PhysNet.pure", "EfficientPhys.rlap", "TSCAN.rlap", "PhysFormer.rlap")
@@ -145,24 +160,31 @@ def check_frames(frames: np.ndarray, fps: float) -> tuple[np.ndarray, float]:
     return frames, fps
 
 
+def _rate(m, model: str) -> dict:
+    """The network's rate and SQI of the signal its front door collected, asked for without HRV (module docstring)."""
+    r = m.hr(return_hrv=False)
+    if r is None or r.get("hr") is None or r.get("SQI") is None:
+        return {"model": model, "heart_rate_bpm": None, "sqi": 0.0}
+    return {"model": model, "heart_rate_bpm": float(r["hr"]), "sqi": float(r["SQI"])}
+
+
 def observe_frames(frames: np.ndarray, fps: float, model: str = DEFAULT_OBSERVER) -> dict:
-    """Heart rate (BPM) and SQI that the network finds in ``frames`` (T, H, W, 3) uint8."""
+    """Heart rate (BPM) and SQI that the network finds in ``frames`` (T, H, W, 3) uint8 RGB, through open-rppg's
+    ``Model.process_video_tensor`` (its own face detector and crop)."""
     frames, fps = check_frames(frames, fps)
     m = _model(model)
     m.state = m._skinrender_initial_state  # each clip observed from the network's initial state
-    crops = face_crops(frames, tuple(m.input[1:3]), fps)
-    # open-rppg's process_faces_tensor, but asking for no HRV: its Model.hr() computes HRV with HeartPy
-    # whenever SQI > 0.5 inside the same try-block as the heart rate, so a HeartPy failure on a clean
-    # 10 s clip (seen with FacePhys.rlap) threw away a valid heart rate and reported SQI 0.
-    with m:
-        ts = 0.0
-        for crop in crops:
-            m.update_face(crop, ts)
-            ts += 1.0 / float(fps)
-    r = m.hr(return_hrv=False)
-    if r is None or r.get("hr") is None:
-        return {"model": model, "heart_rate_bpm": None, "sqi": 0.0}
-    return {"model": model, "heart_rate_bpm": float(r["hr"]), "sqi": float(r["SQI"])}
+    m.process_video_tensor(frames, fps)
+    return _rate(m, model)
+
+
+def observe_file(path, model: str = DEFAULT_OBSERVER) -> dict:
+    """Heart rate (BPM) and SQI that the network finds in the video file ``path``, through open-rppg's
+    ``Model.process_video`` (module docstring)."""
+    m = _model(model)
+    m.state = m._skinrender_initial_state
+    m.process_video(str(path))
+    return _rate(m, model)
 
 
 #: Frame rate of a frame folder without a sidecar: the 30 fps open-rppg's networks are run at (module docstring).
@@ -190,10 +212,12 @@ def _folder_fps(folder: Path) -> float:
     return positive_float(f"the frame rate (\"fps\") in '{side}'", data["fps"])
 
 
-def _folder_frames(folder: Path, rng) -> list[np.ndarray]:
-    """The ``frame_*.png`` of a folder, 8- or 16-bit RGB all of one size, dithered to 8 bits."""
+def _folder_frames(folder: Path) -> list[np.ndarray]:
+    """The ``frame_*.png`` of a folder, 8- or 16-bit RGB all of one size, read as users do: ``cv2.imread`` (8-bit
+    BGR; OpenCV reduces a 16-bit PNG itself), turned to RGB."""
+    import cv2
+
     from skinrender.io.images import read_image_array
-    from skinrender.io.media import quantize
 
     files = sorted(folder.glob("frame_*.png"))
     if not files:
@@ -206,32 +230,63 @@ def _folder_frames(folder: Path, rng) -> list[np.ndarray]:
         if arrs and a.shape[:2] != arrs[0].shape[:2]:
             raise SkinrenderError(f"frame '{f}' is {a.shape[1]}x{a.shape[0]} pixels but '{files[0].name}' is "
                                   f"{arrs[0].shape[1]}x{arrs[0].shape[0]}; every frame of a clip has one size")
-        code = a.astype(np.float32) / (np.float32(257.0) if a.dtype == np.uint16 else np.float32(1.0))
-        arrs.append(quantize(code, 8, rng))
+        bgr = cv2.imread(str(f), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise SkinrenderError(f"OpenCV cannot read frame '{f}'")
+        arrs.append(np.ascontiguousarray(bgr[..., ::-1]))
+    return arrs
+
+
+def _cv2_frames(p: Path) -> list[np.ndarray]:
+    """Every frame of a video file through plain ``cv2.VideoCapture`` (8-bit BGR), turned to RGB."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(p))
+    if not cap.isOpened():
+        raise SkinrenderError(f"OpenCV cannot open video '{p}'")
+    arrs = []
+    try:
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            arrs.append(np.ascontiguousarray(bgr[..., ::-1]))
+    finally:
+        cap.release()
     return arrs
 
 
 def read_clip(path, seed: int = 0) -> tuple[np.ndarray, float]:
-    """A clip (video file or png16 frame folder) as uint8 frames (T, H, W, 3) TPDF-dithered to 8 bits with
-    ``np.random.default_rng(seed)`` (module docstring), and its frame rate: decoded once, for any number of
-    observers."""
-    from skinrender.io.media import open_source, quantize
+    """A clip (video file or png frame folder) as uint8 RGB frames (T, H, W, 3) decoded as users do, with plain
+    OpenCV and no dither of skinrender's (:data:`READING`), and its frame rate: decoded once, for any number of
+    frame-based observers.  ``seed`` is accepted for the callers of the dithering reader this replaced; nothing here
+    is random."""
+    from skinrender.io.media import open_source
 
     p = Path(path)
-    rng = np.random.default_rng(seed)
     if p.is_dir():
         fps = _folder_fps(p)
-        arrs = _folder_frames(p, rng)
+        arrs = _folder_frames(p)
     else:
         src = open_source(p, short_hint="re-encode it")
         if src.kind != "video":
             raise SkinrenderError(f"'{p}' is not a video")
         fps = src.fps
-        arrs = [quantize(f, 8, rng) for f in src.frames()]
+        arrs = _cv2_frames(p)
+        if len(arrs) != src.n_frames:
+            raise SkinrenderError(f"OpenCV decoded {len(arrs)} of the {src.n_frames} frames of '{p}'; re-encode it")
     return np.stack(arrs), fps
 
 
 def observe_video(path, model: str = DEFAULT_OBSERVER, seed: int = 0) -> dict:
-    """Read a clip (video file or png16 frame folder), dither to 8 bits, observe."""
-    frames, fps = read_clip(path, seed)
-    return {**observe_frames(frames, fps, model), "dithered_to_8bit": True}
+    """Observe a clip as a user would (:data:`READING`): a video file through open-rppg's ``Model.process_video``, a
+    frame folder's ``cv2.imread`` frames through ``Model.process_video_tensor``."""
+    p = Path(path)
+    if p.is_dir():
+        frames, fps = read_clip(p, seed)
+        r = observe_frames(frames, fps, model)
+    else:
+        frames, fps = read_clip(p, seed)           # the same checks (a video, at least 4 s) before the network
+        check_frames(frames, fps)
+        r = observe_file(p, model)
+    return {**r, "reading": READING}

@@ -1,7 +1,8 @@
 """A panel of five outside observers: four rPPG networks trained on real people and one classical method (POS).
 
-Each observer watches the same 8-bit frames (a clip is decoded and TPDF-dithered once,
-:func:`skinrender.analysis.observer.read_clip`): open-rppg 0.1.1's ``PhysNet.rlap`` (Yu et al., BMVC 2019),
+Each observer reads the clip as users do (:data:`skinrender.analysis.observer.READING`): the networks through
+open-rppg's own front door (``Model.process_video`` on the file, its own face detector), POS on the frames of plain
+``cv2.VideoCapture`` (:func:`skinrender.analysis.observer.read_clip`), with no dither of skinrender's: open-rppg 0.1.1's ``PhysNet.rlap`` (Yu et al., BMVC 2019),
 ``FacePhys.rlap`` (open-rppg's default), ``EfficientPhys.rlap`` (Liu et al., WACV 2023) and ``PhysFormer.rlap`` (Yu et
 al., CVPR 2022), all trained on the RLAP recordings (:func:`skinrender.analysis.observer.observe_frames`), and POS
 (Wang et al. 2017, :mod:`skinrender.analysis.pos`), which learned nothing and so cannot have learned a dataset's
@@ -96,9 +97,17 @@ def observe_panel(frames: np.ndarray, fps: float, models=PANEL, *, true_bpm: flo
 
 def observe_panel_video(path, seed: int = 0, models=PANEL, *, true_bpm: float | None = None,
                         tolerance_bpm: float = AGREE_TOLERANCE_BPM) -> dict:
-    """:func:`observe_panel` on a clip (video file or png16 frame folder), decoded and dithered to 8 bits once."""
-    from skinrender.analysis.observer import read_clip
+    """Every observer of ``models`` on a clip (video file or png frame folder), read as users read it (module
+    docstring); the result's ``reading`` says how."""
+    from pathlib import Path
+
+    from skinrender.analysis.observer import READING, check_frames, observe_file, read_clip
+    from skinrender.analysis.pos import POS_NAME, observe_pos
 
     models, true_bpm, tol = _checked(models, true_bpm, tolerance_bpm)
     frames, fps = read_clip(path, seed)
-    return {**observe_panel(frames, fps, models, true_bpm=true_bpm, tolerance_bpm=tol), "dithered_to_8bit": True}
+    if Path(path).is_dir():
+        return {**observe_panel(frames, fps, models, true_bpm=true_bpm, tolerance_bpm=tol), "reading": READING}
+    frames, fps = check_frames(frames, fps)
+    results = [observe_pos(frames, fps) if m == POS_NAME else observe_file(path, m) for m in models]
+    return {"observers": results, "verdict": panel_verdict(results, true_bpm, tol), "reading": READING}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 
 from skinrender.errors import NoFaceError, SkinrenderError
@@ -164,6 +165,7 @@ def _observe_panel(args) -> int:
     if args.json:
         print(json.dumps(r, indent=2))
         return 0
+    print("read: " + "; ".join(f"{k}: {v}" for k, v in r["reading"].items()))
     for o in r["observers"]:
         print(_observer_line(o))
     print(_verdict_line(r["verdict"]))
@@ -220,7 +222,9 @@ def add_photo_parsers(sub) -> None:
     p = sub.add_parser("observe", help="run an rPPG network trained on real people on a clip",
                        description="Estimate heart rate and signal quality of a clip with one of open-rppg's "
                        "pretrained networks (the outside observer), or with --panel with four of them and the "
-                       "classical POS method.")
+                       "classical POS method. The clip is read as users read it: each network through open-rppg's "
+                       "own Model.process_video (its own face detector), POS on plain cv2.VideoCapture frames; "
+                       "no dither is applied (--panel prints how it read the clip).")
     p.add_argument("video", metavar="VIDEO|DIR")
     p.add_argument("--model", default=None,
                    help="open-rppg network: EfficientPhys.rlap (default), FacePhys.rlap, PhysFormer.rlap, PhysNet.rlap, ...")
@@ -230,6 +234,6 @@ def add_photo_parsers(sub) -> None:
     p.add_argument("--true-bpm", default=None, metavar="N",
                    help="with --panel: the clip's true heart rate; the verdict counts observers within 2 BPM of it "
                    "(default: of the observers' median rate)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the 8-bit dither")
+    p.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)  # kept for old scripts: nothing is random
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_observe)
