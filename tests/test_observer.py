@@ -8,6 +8,9 @@ seeded generator over 50-150 BPM. A majority must report each rate within 2 BPM.
 may agree on any rate, and on the unanimated photo most observers must stay quiet (signal-quality index, open-rppg's
 autocorrelation measure in [0, 1], below LOW_SQI).
 The physical colour mode is checked with the default observer (EfficientPhys.rlap) alone.
+Every clip is read as users read it (issue 22): the clips are animate's defaults (8-bit, TPDF-dithered when written),
+the networks run through open-rppg's own Model.process_video with its own face detector, and POS reads plain
+cv2.VideoCapture frames; nothing here dithers or crops for the observers.
 """
 
 import pytest
@@ -37,7 +40,9 @@ def panel(astronaut_png, moving_astronaut, tmp_path_factory):
             p = clips[(kind, bpm)] = d / f"{kind}_{bpm}.mkv"
             animate(src, p, AnimateOptions(condition="proposed" if bpm else "original", heart_rate_bpm=bpm),
                     progress=False)
-    return {k: observe_panel_video(p, true_bpm=k[1]) for k, p in clips.items()}
+    out = {k: observe_panel_video(p, true_bpm=k[1]) for k, p in clips.items()}
+    assert all("process_video" in r["reading"]["networks"] for r in out.values())
+    return out
 
 
 def _table(r) -> str:
