@@ -209,7 +209,8 @@ def test_physical_colour_mode_is_relative_in_linear_light(astronaut_png, tmp_pat
 
     out = tmp_path / "phys.mkv"
     side = animate(astronaut_png, out, AnimateOptions(condition="proposed", color="physical", duration_s=1.0, fps=10.0,
-                                                      mask="learned"), progress=False)
+                                                      mask="learned", bit_depth=16),   # the master: exact values
+                   progress=False)
     info = side["color"]
     assert info["form"] == "relative-linear" and info["skin_type"] in ("I", "II")  # the astronaut is light-skinned
     r = np.array(info["relative_change_per_unit_pulse"])
