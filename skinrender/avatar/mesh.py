@@ -32,6 +32,7 @@ Conventions
 
 from __future__ import annotations
 
+import codecs
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -115,6 +116,10 @@ def load_trimesh(path: str | os.PathLike):
         raise SkinrenderError(f"mesh '{p}' has an unsupported suffix; use OBJ, PLY, glTF or GLB")
     if not p.is_file():
         raise SkinrenderError(f"mesh file '{p}' not found")
+    if fmt in ("obj", "gltf") and not _is_utf8(p):
+        # checked here: with charset_normalizer installed, trimesh guesses an encoding for any bytes instead of failing
+        raise SkinrenderError(f"'{p}' is not a readable mesh: it is not UTF-8 text, as {fmt.upper()} files are; "
+                              f"export the scan again as {fmt.upper()}, PLY or GLB")
     try:
         obj = trimesh.load(str(p), process=False, file_type=fmt)
     except (ImportError, UnicodeDecodeError) as exc:
@@ -138,6 +143,19 @@ def load_trimesh(path: str | os.PathLike):
     if not isinstance(obj, trimesh.Trimesh):
         raise SkinrenderError(f"'{p}' is not a triangle mesh (got {type(obj).__name__})")
     return obj
+
+
+def _is_utf8(path: Path, chunk: int = 1 << 20) -> bool:
+    """Whether the file decodes as UTF-8, read in chunks (a scan's OBJ can be hundreds of megabytes)."""
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    try:
+        with open(path, "rb") as f:
+            while block := f.read(chunk):
+                decoder.decode(block)
+        decoder.decode(b"", final=True)
+    except UnicodeDecodeError:
+        return False
+    return True
 
 
 def _weld(positions: np.ndarray) -> np.ndarray:
