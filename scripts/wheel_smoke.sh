@@ -106,4 +106,4 @@ assert s['settings']['photo_side_px'] == 256 and (p / 'demo/avatar/sequence/prev
 "
 
 echo "wheel smoke: OK, $STEPS steps: every command ran from $(basename "$WHEEL") installed in a fresh venv," \
-  "in $((SECONDS - T_START)) s (wheel ${T_WHEEL} s, install ${T_INSTALL} s, commands $((SECONDS - T_CMDS)) s)"
+  "in $((SECONDS - T_START)) s (venv and wheel ${T_WHEEL} s, install ${T_INSTALL} s, commands $((SECONDS - T_CMDS)) s)"
