@@ -123,3 +123,13 @@ def test_the_wheel_ships_every_run_time_file(tmp_path):
     missing = sorted(n for n in on_disk if n not in names)
     assert not missing, f"files of the package's data folders the wheel lacks (pyproject.toml package-data): {missing}"
     assert not [n for n in names if n.startswith(("scenes/", "assets_schema/", "tests/"))]
+
+
+def test_fit_spectrum_of_an_unknown_name_lists_the_shipped_example(tmp_path, monkeypatch, capsys):
+    from skinrender.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["fit-spectrum", "example_spectrum"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("skinrender: error: spectrum file 'example_spectrum' not found") and err.count("\n") == 1
+    assert "example_skin_spectrum.csv" in err
