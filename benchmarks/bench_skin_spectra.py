@@ -28,7 +28,7 @@ cross-validation of the constants themselves is scripts/calibrate_skin_model.py 
   3.5): :func:`fit_spectra` on :func:`fixed_exponent_grid`; and after/before ratio lines.
 
 Issue targets (held-out fold): median CIEDE2000 <= 1.5, p95 <= 3.5, median spectral RMS <= 0.01
-(tests/test_skin_spectra.py asserts them).
+(tests/optics/test_skin_colour_measured.py asserts them).
 
 Run:  python benchmarks/bench_skin_spectra.py        (about 1-2 minutes: two fit tables of ~15 s each)
 """

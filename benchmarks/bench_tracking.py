@@ -9,7 +9,7 @@ tests/helpers.random_head_motion: scale, rotation, translation below 0.3 Hz), pr
   composer in linear light (the same sRGB decode and encode per frame, no warp) and against a plain copy;
 * ``animate`` end to end on the 10 s video with ``--track face`` against ``--track off``, with the sidecar's split
   into set-up, tracking, composition and encoding;
-* on those two clips, what tests/test_tracking.py asserts: the unwarped amplitude map against the still photo's, and
+* on those two clips, what tests/post/test_tracking.py asserts: the unwarped amplitude map against the still photo's, and
   the fraction of the pulse power on the face's skin.
 
     python benchmarks/bench_tracking.py [--seed 1]

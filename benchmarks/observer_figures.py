@@ -3,7 +3,7 @@
 The panel (skinrender.analysis.panel): open-rppg's four networks trained on real people (PhysNet, FacePhys,
 EfficientPhys and PhysFormer, all .rlap) and the classical POS method (Wang et al. 2017). Each watches 10 s, 30 fps
 lossless clips, dithered to 8 bits as skinrender.analysis.observer does, at heart rates drawn from a seeded generator
-over 50-150 BPM (the rates tests/test_observer.py asserts): the still photo, and the photo moved along a seeded smooth
+over 50-150 BPM (the rates tests/analysis/test_observer.py asserts): the still photo, and the photo moved along a seeded smooth
 head trajectory (tests/helpers.random_head_motion, the test videos' generator), each also unanimated. Prints one
 markdown row per clip, heart rate in BPM / SQI per observer, and the verdict: observers within 2 BPM of the true rate
 (unanimated clips: of the observers' median rate), and quiet observers (SQI < 0.2).

@@ -16,7 +16,7 @@ SHARED = REPO.parent / "shared"
 
 
 # The test tiers by measured cost, the per-run Hypothesis profile and --record-durations (tests/tier_plugin.py).
-from tier_plugin import (  # noqa: E402,F401  (pytest finds hooks by name in a conftest)
+from tests.tier_plugin import (  # noqa: E402,F401  (pytest finds hooks by name in a conftest)
     pytest_addoption,
     pytest_collection_modifyitems,
     pytest_configure,

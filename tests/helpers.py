@@ -152,7 +152,7 @@ def pulse_map_and_skin_power(clip, inputs, params, centre, skin_ref, n_frames=No
 
 
 def tracking_figures(clips: dict, video, params, centre, still_image_code, still_frames: int = 90) -> dict:
-    """The motion test's figures (tests/test_tracking.py, benchmarks/bench_tracking.py) from ``clips``: the moving
+    """The motion test's figures (tests/post/test_tracking.py, benchmarks/bench_tracking.py) from ``clips``: the moving
     ``video`` animated with tracking (``"tracked"``) and with ``--track off`` (``"fixed"``), and the still photo
     (``"still"``, at least ``still_frames`` frames).
 

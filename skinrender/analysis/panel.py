@@ -25,8 +25,8 @@ PANEL = ("PhysNet.rlap", "FacePhys.rlap", "EfficientPhys.rlap", "PhysFormer.rlap
 
 #: SQI below which an observer counts as "quiet" (found no pulse). On the unanimated astronaut the five observers read
 #: 0.04-0.17, on its animations at the default amplitude 0.37-0.88 (README, "The pulse is real to outside observers";
-#: ``tests/test_observer.py``); POS read twelve seeded unmodulated clips of the astronaut's head at 0.10-0.18 (the clips
-#: of ``tests/test_pos.py``, seeds 0-11).
+#: ``tests/analysis/test_observer.py``); POS read twelve seeded unmodulated clips of the astronaut's head at 0.10-0.18 (the clips
+#: of ``tests/analysis/test_pos.py``, seeds 0-11).
 LOW_SQI = 0.2
 
 #: Default agreement tolerance in BPM: the +-2 BPM the observer tests assert.

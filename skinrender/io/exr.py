@@ -7,7 +7,7 @@ channel (``R``, ``G``, ``B``, ``uv.U``, ``perfusion`` ...), compressed losslessl
 * a Python/numpy float is stored as a *double* attribute: the OpenEXR 3.x
   Python binding stores a bare Python float as a 32-bit ``float`` attribute
   and rejects an ``np.float32`` scalar, but keeps ``np.array([x], np.float64)``
-  as a double (measured with OpenEXR 3.x; ``tests/test_exr.py`` checks the exact round trip);
+  as a double (measured with OpenEXR 3.x; ``tests/io/test_exr.py`` checks the exact round trip);
 * int -> ``int``; str -> ``string``; bool is stored as int 0/1 and read back as int.
 
 Writes are atomic (temporary name, renamed when complete; :mod:`skinrender.io.atomic`).

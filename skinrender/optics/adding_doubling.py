@@ -17,7 +17,7 @@ Why not ``iadpython.Sample`` directly: (1) it evaluates one set of optical prope
 addition and afterwards treats the stack as symmetric (``R12 = R21``), so for two *different*
 layers it returns the reflection seen from the *bottom* of the stack.  The test suite shows both:
 identical layers agree with one slab, and an absorbing-over-scattering stack from iadpython equals
-our reflection of the reversed stack (tests/test_optics.py).  Here every addition keeps all four
+our reflection of the reversed stack (tests/optics/test_adding_doubling.py).  Here every addition keeps all four
 matrices (``add_layers`` in both directions).
 
 Adding equations (star products with C = diag(2 nu_i w_i), E = C^-1; Prahl 1995, "The

@@ -10,7 +10,7 @@ epidermal melanin volume fraction ``melanin_fraction[m]``, dermal blood volume f
 
 All axes are uniform.  The blood axis has 0.05 % steps so that linear interpolation error stays
 small compared with the change a pulse causes (a few per cent of the blood volume); the test suite
-measures it (tests/test_lut.py).
+measures it (tests/optics/test_lut.py).
 
 Cache: ``$SKINRENDER_CACHE/skin_lut_<hash>.npz`` (default folder ``~/.cache/skinrender``); the hash
 covers the model parameters, :data:`~skinrender.optics.layers.MODEL_VERSION` and the grid, so a
@@ -87,7 +87,7 @@ def lut_grid(fast: bool = False) -> dict:
         "wavelength_nm": np.arange(360.0, 831.0, 5.0),
         "melanin_fraction": np.round(np.arange(0.0, 0.50001, 0.0125), 6),
         # uniform 0.05 % steps: the renderer's packed kernel wants uniform axes; at 1-5 % blood the
-        # interpolation error is a few per cent of a 5 % pulse change or less (tests/test_lut.py)
+        # interpolation error is a few per cent of a 5 % pulse change or less (tests/optics/test_lut.py)
         "blood_fraction": np.round(np.arange(0.0, 0.10001, 0.0005), 6),
         "so2": np.round(np.arange(0.5, 1.0001, 0.05), 6),
     }

@@ -1,5 +1,5 @@
 """The pulse-to-blood model: how the blood-volume pulse ``p(t)`` moves dermal blood (numpy; the skin BSDF's kernel
-evaluates the same formula; ``tests/test_skin_bsdf.py`` holds the two equal, ``tests/test_physio_blood.py`` tests the
+evaluates the same formula; ``tests/render/test_skin_bsdf.py`` holds the two equal, ``tests/physio/test_blood.py`` tests the
 model)::
 
     k     = max(amplitude * perfusion * pulse, K_MIN)

@@ -326,7 +326,7 @@ def uniform_mask(image) -> tuple[np.ndarray, dict]:
 
 
 #: Default post-processing (the layer choice is shown by mask_figure.layer_comparison_figure; the rest by
-#: tests/test_mask_edges.py).
+#: tests/post/test_mask_edges.py).
 LEARNED_DEFAULTS = {
     "model": "TSCAN.pure",
     "layer": "attn1",

@@ -21,7 +21,7 @@ With ``--skin-type auto`` the melanin is estimated from the photo's mask-weighte
 model (:func:`skinrender.optics.skin_colour.estimate_melanin`).  The signature ``r / |r|`` for light skin in daylight agrees
 with the blood-volume-pulse signature that rPPG measures on real cameras (de Haan & van Leest 2014, PBV
 (0.33, 0.77, 0.53)) to about 11 degrees for the sRGB observer and 8 degrees for the Nikon sensor
-(``tests/test_skin_colour.py``).
+(``tests/optics/test_skin_colour.py``).
 """
 
 from __future__ import annotations

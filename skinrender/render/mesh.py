@@ -11,7 +11,7 @@ in as plain arrays so this layer needs nothing from the avatar layer:
 
 Mitsuba's bitmap lookup has ``v = 0`` at the *top* row and its own OBJ loader stores ``1 - v``, so
 :func:`mitsuba_mesh` writes ``(u, 1 - v)``: loading one OBJ file with Mitsuba 3.9.1's loader and through this
-function gives the same positions and texture coordinates to 1e-5 (``tests/test_avatar_bundle.py``).
+function gives the same positions and texture coordinates to 1e-5 (``tests/avatar/test_bundle.py``).
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ cancels):
 
 Time-varying parameter values are set with ``dr.make_opaque`` so the
 rendering kernel is compiled once and replayed for every frame (checked by
-``tests/test_sequence.py`` with ``dr.kernel_history``).
+``tests/render/test_sequence.py`` with ``dr.kernel_history``).
 
 Output, in ``out_dir``:
 

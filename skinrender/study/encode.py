@@ -5,7 +5,7 @@ Browsers play 8-bit video; the pulse is a fraction of one 8-bit code value (:mod
 noise of +-1 LSB, seeded; Vanderkooy & Lipshitz 1987), so the pulse survives as a change of the local mean, and then
 coded **losslessly** in RGB: VP9 profile 1 in lossless mode with the ``gbrp`` (planar RGB) pixel format
 (libvpx-vp9 ``lossless=1``, FFmpeg's documentation of the encoder), in WebM.  Chromium decodes it bit-exactly
-(``tests/test_study.py`` draws a decoded frame onto a canvas and compares it with the 8-bit frame), so the only
+(``tests/study/test_study.py`` draws a decoded frame onto a canvas and compares it with the 8-bit frame), so the only
 loss is the dithered quantisation.  H.264 in RGB (``libx264rgb``, what ``animate`` writes for ``.mp4``) is not an
 option: Chromium shows it with wrong colours.
 

@@ -4,7 +4,7 @@ Python's ``http.server`` (``ThreadingHTTPServer`` with ``SimpleHTTPRequestHandle
 documentation) serves ``STUDY/site/`` and nothing above it (``private/`` is never served).  The server binds to
 127.0.0.1 unless ``--host`` says otherwise.
 
-**What it promises** (the README's Promises; ``tests/test_study_security.py`` holds each):
+**What it promises** (the README's Promises; ``tests/study/test_trust.py`` holds each):
 
 * **Only complete, valid results are stored.**  A ``POST /results`` is saved only when its body is exactly its
   ``Content-Length`` (1 to :data:`MAX_POST_BYTES` bytes, one header, plain digits: a body cut short by a dropped

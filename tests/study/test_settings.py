@@ -11,7 +11,7 @@ import pytest
 from skinrender.cli.main import main
 from skinrender.study.results import results_csv
 from skinrender.study.simulate import check_power_settings
-from tests.test_study import fake_study, rows_choosing, write_fake_study
+from tests.study.test_study import fake_study, rows_choosing, write_fake_study
 
 
 def run_cli(argv, capsys) -> tuple[int, str]:

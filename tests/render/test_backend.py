@@ -45,7 +45,7 @@ def test_render_command_reports_bad_variant(tmp_path, capsys):
 
     from pathlib import Path
 
-    chart = Path(__file__).resolve().parent.parent / "scenes" / "skin_chart.xml"
+    chart = Path(__file__).resolve().parents[2] / "scenes" / "skin_chart.xml"
     rc = main(["render", str(chart), "-o", str(tmp_path / "out"), "--variant", "nope"])
     assert rc == 2 and "unknown variant" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()

@@ -42,7 +42,7 @@ def sphere_render(sphere_bundle, fast_lut, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("sphere_out") / "seq"
     # the 16-bit master preview, which the tests below compare with the EXR frames exactly (the 8-bit default:
-    # tests/test_bit_depth.py)
+    # tests/io/test_media_bit_depth.py)
     r = render_avatar(sphere_bundle, out, frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False,
                       amplitude=0.05, denoise=False, preview_bit_depth=16)
     return out, r

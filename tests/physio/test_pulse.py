@@ -13,7 +13,7 @@ from tests.helpers import load_script
 from skinrender.physio import pulse as P
 from skinrender.errors import SkinrenderError
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _local_extrema(s):

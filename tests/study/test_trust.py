@@ -36,7 +36,7 @@ from skinrender.study.analyze import analyze_rows, load_study, md_literal, repor
 from skinrender.study.results import COLUMNS, check_participant, parse_results, results_csv
 from skinrender.study.serve import CONTENT_SECURITY_POLICY, MAX_POST_BYTES, make_server
 from skinrender.study.trials import ITEM_PROMPTS, POSITIONS
-from tests.test_study import fake_study, rows_choosing, wait_js, write_fake_study
+from tests.study.test_study import fake_study, rows_choosing, wait_js, write_fake_study
 
 CHROMIUM = shutil.which("chromium")
 EVIL_PID = '"><img src=x onerror="window.__pwned=1"><script>window.__pwned=2</script>'
@@ -160,7 +160,7 @@ def test_every_response_forbids_inline_script(study_dir):
     policy = dict(d.strip().split(" ", 1) for d in CONTENT_SECURITY_POLICY.split(";"))
     assert policy["script-src"] == "'self'" and "unsafe" not in policy["default-src"] + policy["script-src"]
     assert policy["object-src"] == "'none'" and "http" not in CONTENT_SECURITY_POLICY
-    site = Path(__file__).resolve().parent.parent / "skinrender" / "study" / "web"
+    site = Path(__file__).resolve().parents[2] / "skinrender" / "study" / "web"
     for name in ("index.html", "study.js", "study.css"):
         shutil.copyfile(site / name, study_dir / "site" / name)
     with serving(study_dir) as server:
@@ -415,7 +415,7 @@ def test_survey_escapes_what_it_puts_into_html(tmp_path):
     """study.js's helpers under Node (the quick tier's stand-in for the browser test below)."""
     import subprocess
 
-    js = Path(__file__).resolve().parent.parent / "skinrender" / "study" / "web" / "study.js"
+    js = Path(__file__).resolve().parents[2] / "skinrender" / "study" / "web" / "study.js"
     probe = ("const vm = require('vm'); const fs = require('fs'); const ctx = {window: {addEventListener() {}}};"
              "vm.runInNewContext(fs.readFileSync(process.argv[1], 'utf8'), ctx);"
              "const x = JSON.parse(process.argv[2]);"

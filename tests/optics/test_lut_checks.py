@@ -16,7 +16,7 @@ import pytest
 from skinrender.errors import SkinrenderError
 from skinrender.optics.lut import SkinLUT, check_lut, content_hash, default_lut_path, load_lut
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture

@@ -14,7 +14,7 @@ from skinrender.avatar.maps import (WHITE_GAIN_RANGE, chromophore_maps, fit_chro
                                     texture_skin_mask)
 from skinrender.errors import SkinrenderError
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

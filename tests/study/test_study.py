@@ -6,7 +6,7 @@
   null simulation; the simulated power against the noncentral chi-square;
 * bad input: one-line errors.
 
-``SKINRENDER_STUDY_DOCS=docs python -m pytest tests/test_study.py`` also writes the README's pictures there.
+``SKINRENDER_STUDY_DOCS=docs python -m pytest tests/study/test_study.py`` also writes the README's pictures there.
 """
 
 from __future__ import annotations

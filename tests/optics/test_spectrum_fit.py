@@ -21,7 +21,7 @@ from skinrender.errors import SkinrenderError
 from skinrender.optics import spectrum_fit as sf
 from skinrender.optics.layers import DEFAULT_MODEL
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "scenes" / "example_skin_spectrum.csv"
 WL = np.arange(400.0, 701.0, 20.0)
 FRESNEL_N14 = ((1.4 - 1.0) / (1.4 + 1.0)) ** 2          # 0.02778: air/skin at normal incidence, n = 1.4

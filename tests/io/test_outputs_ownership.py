@@ -16,7 +16,7 @@ from skinrender.errors import SkinrenderError
 from skinrender.io.outputs import (MANIFEST, REGISTRY, check_replaceable, file_record, manifest_files, output_lock,
                                    owned_by_skinrender, prepare_output, record_files, record_output, why_not_owned)
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 # --------------------------------------------------------------------------- content hashes

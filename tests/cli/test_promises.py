@@ -41,7 +41,7 @@ def _tree(root: Path) -> dict[str, tuple]:
 def _env(tmp: Path) -> dict:
     env = {k: v for k, v in os.environ.items() if k != "SKINRENDER_DEBUG"}
     env["SKINRENDER_CACHE"] = os.environ["SKINRENDER_CACHE"]      # the session's hermetic cache (conftest)
-    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[2])
     return env
 
 

@@ -16,7 +16,7 @@ from skinrender.avatar.mesh import (load_mesh, mesh_data_from_trimesh, non_manif
                                     up_axis_rotation, uv_to_pixel)
 from skinrender.errors import SkinrenderError
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _skin_texture(h=64, w=64):

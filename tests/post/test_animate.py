@@ -16,7 +16,7 @@ FAST = dict(duration_s=1.0, fps=10.0, mask="uniform")
 
 
 def test_sidecar_and_frames(small_rgb_png, tmp_path):
-    """The 16-bit master carries eqs. (1)-(3) exactly (the 8-bit default: tests/test_bit_depth.py)."""
+    """The 16-bit master carries eqs. (1)-(3) exactly (the 8-bit default: tests/io/test_media_bit_depth.py)."""
     out = tmp_path / "clip.mkv"
     side = animate(small_rgb_png, out, AnimateOptions(condition="proposed", heart_rate_bpm=90, bit_depth=16, **FAST),
                    progress=False)

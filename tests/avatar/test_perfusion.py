@@ -12,7 +12,7 @@ import pytest
 from skinrender.avatar import perfusion as pf
 from skinrender.errors import SkinrenderError
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_projection_inverts_the_pixel_rays():

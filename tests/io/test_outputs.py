@@ -204,7 +204,7 @@ HOLD = textwrap.dedent("""
 
 def test_a_second_writer_fails_at_once_and_the_lock_goes_away(tmp_path):
     target = tmp_path / "clip"
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     holder = subprocess.Popen([sys.executable, "-c", HOLD, str(target)], stdout=subprocess.PIPE, text=True, env=env)
     try:
         assert holder.stdout.readline().strip() == "held"

@@ -141,7 +141,7 @@ def test_learned_mask_high_on_forehead_and_cheeks_low_on_features(learned, face)
 
 @pytest.mark.slow
 def test_learned_mask_zero_outside_the_face(astronaut, learned, face):
-    """Zero outside the head ellipse (not the crop box: tests/test_mask_edges.py), and off the hair."""
+    """Zero outside the head ellipse (not the crop box: tests/post/test_mask_edges.py), and off the hair."""
     stages, info = learned
     m = stages["mask"]
     assert m[stages["support"] == 0].max() == 0.0
