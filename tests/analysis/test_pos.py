@@ -224,19 +224,22 @@ def test_cli_refuses_mixed_options(capsys, argv, match):
 
 def test_cli_panel_prints_each_observer_and_the_verdict(monkeypatch, capsys):
     from skinrender.analysis import panel
+    from skinrender.analysis.observer import READING
     from skinrender.cli.main import main
 
     def fake(path, seed=0, models=panel.PANEL, *, true_bpm=None, tolerance_bpm=2.0):
-        return {"observers": PANEL_RESULTS, "verdict": panel_verdict(PANEL_RESULTS, true_bpm, tolerance_bpm)}
+        return {"observers": PANEL_RESULTS, "verdict": panel_verdict(PANEL_RESULTS, true_bpm, tolerance_bpm),
+                "reading": READING}
 
     monkeypatch.setattr(panel, "observe_panel_video", fake)
     assert main(["observe", "clip.mkv", "--panel", "--true-bpm", "90"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0] == "A: heart rate 89.5 BPM, signal-quality index 0.60"
-    assert lines[3] == "D: no heart rate found, signal-quality index 0.00"
-    assert lines[5] == "verdict: 2 of 5 observers within 2 BPM of the true 90 BPM (no majority); 2 quiet (SQI < 0.2)"
+    assert lines[0].startswith("read: ") and "process_video" in lines[0]     # how the clip was read (issue 22)
+    assert lines[1] == "A: heart rate 89.5 BPM, signal-quality index 0.60"
+    assert lines[4] == "D: no heart rate found, signal-quality index 0.00"
+    assert lines[6] == "verdict: 2 of 5 observers within 2 BPM of the true 90 BPM (no majority); 2 quiet (SQI < 0.2)"
     assert main(["observe", "clip.mkv", "--panel"]) == 0
-    median_line = capsys.readouterr().out.splitlines()[5]
+    median_line = capsys.readouterr().out.splitlines()[6]
     assert median_line.startswith("verdict: 2 of 5 observers within 2 BPM of the median ")
     assert "(no majority)" in median_line
     assert main(["observe", "clip.mkv", "--panel", "--json"]) == 0
