@@ -14,8 +14,8 @@
   is used;
 * **camera** (:func:`camera_view`): a preset of :data:`CAMERA_PRESETS` (yaw about +Y around the face centre,
   the face looking along +Z) at the distance where the face's bounding sphere spans :data:`CAMERA_FILL` of
-  the vertical field of view, or a JSON file: ``{"yaw_deg", "pitch_deg", "distance_m", "fov_deg"}`` (an
-  orbit, all optional) or ``{"origin_m": [x, y, z], "target_m": [...], "up": [...], "fov_deg"}`` in the
+  the vertical field of view, or a JSON file: ``{"yaw_deg", "pitch_deg", "distance_m", "fov_deg", "fill"}`` (an
+  orbit, all optional; ``fill`` replaces :data:`CAMERA_FILL` where no ``distance_m`` is given) or ``{"origin_m": [x, y, z], "target_m": [...], "up": [...], "fov_deg"}`` in the
   avatar's frame (metres, +Y up);
 * **light** (:data:`LIGHT_PRESETS`): a square D65 key and fill area light and a constant D65 ambient.
   A source of side ``2 h`` at distance ``d`` facing the face gives irradiance ``E ~ L (2 h)^2 / d^2``
@@ -64,8 +64,13 @@ __all__ = ["CAMERA_PRESETS", "LIGHT_PRESETS", "CAMERA_FILL", "PREVIEW_WHITE", "P
 CAMERA_PRESETS = {"front": (0.0, 0.0), "three-quarter": (45.0, 0.0), "profile": (90.0, 0.0)}
 #: Default vertical field of view of the presets (degrees): a portrait lens (about 45 mm on full frame).
 CAMERA_FOV_DEG = 30.0
-#: Fraction of the vertical field of view the face's bounding sphere spans in the presets.
-CAMERA_FILL = 0.9
+#: Fraction of the vertical field of view the face's bounding sphere spans in the presets.  0.6 frames the head
+#: with a margin, as a webcam or a UBFC-rPPG clip does.  At 0.9 the face filled the frame and open-rppg's own
+#: front door (``Model.process_video``, its BlazeFace short-range detector, whose anchors expect a face with context
+#: around it) placed its box partly outside the frame: EfficientPhys read a 90 BPM scan preview (256 px, 16 spp,
+#: fast path) at 84.3 BPM with SQI 0.12; at 0.6 it read 90.1 BPM with SQI 0.76 (issue 22; measured once, the same
+#: scan and settings as tests/avatar/test_render.py's observer clips).
+CAMERA_FILL = 0.6
 #: Light presets.  Each source: yaw/pitch (degrees, around the face centre), distance (m), half side h (m),
 #: irradiance E at the face (arbitrary units; the preview's exposure normalises the level).
 #: ``studio``: key high at the avatar's right (camera left), fill at 1/4 of its irradiance (a 2:1 stop
@@ -125,7 +130,7 @@ def camera_view(spec, centre, radius_m: float, width: int, height: int):
             raise SkinrenderError(f"camera file '{p}' is not valid JSON: {exc}") from exc
     if not isinstance(spec, dict):
         raise SkinrenderError("a camera file must hold a JSON object")
-    orbit_keys = {"yaw_deg", "pitch_deg", "distance_m", "fov_deg"}
+    orbit_keys = {"yaw_deg", "pitch_deg", "distance_m", "fov_deg", "fill"}
     abs_keys = {"origin_m", "target_m", "up", "fov_deg"}
     unknown = set(spec) - orbit_keys - abs_keys
     if unknown:
@@ -153,11 +158,12 @@ def camera_view(spec, centre, radius_m: float, width: int, height: int):
             {"origin_m": origin, "target_m": target, "up": up, "fov_deg": fov}
     yaw = num("yaw_deg", 0.0, -180.0, 180.0)
     pitch = num("pitch_deg", 0.0, -89.0, 89.0)
+    fill = num("fill", CAMERA_FILL, 0.05, 1.0)      # ignored where distance_m is given
     dist = spec.get("distance_m")
     dist = None if dist is None else num("distance_m", None, 1e-3, 1e3)
     view = orbit_view(centre, radius_m, yaw, pitch_deg=pitch, fov_deg=fov, width=width, height=height,
-                      fill=CAMERA_FILL, distance_m=dist)
-    return view, {"yaw_deg": yaw, "pitch_deg": pitch, "distance_m": dist, "fov_deg": fov}
+                      fill=fill, distance_m=dist)
+    return view, {"yaw_deg": yaw, "pitch_deg": pitch, "distance_m": dist, "fov_deg": fov, "fill": fill}
 
 
 def light_parameters(preset: str, centre) -> dict:

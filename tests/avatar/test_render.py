@@ -36,6 +36,11 @@ def sphere_bundle(tmp_path_factory):
     return b
 
 
+#: The face filling 0.9 of the frame: the pixel-count checks at 40-64 px below were sized for it (the presets
+#: frame the head with a margin, CAMERA_FILL, for the observers' face detectors).
+CLOSE_UP = {"fill": 0.9}
+
+
 @pytest.fixture(scope="module")
 def sphere_render(sphere_bundle, fast_lut, tmp_path_factory):
     from skinrender.avatar.render import render_avatar
@@ -45,6 +50,17 @@ def sphere_render(sphere_bundle, fast_lut, tmp_path_factory):
     # tests/io/test_media_bit_depth.py)
     r = render_avatar(sphere_bundle, out, frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False,
                       amplitude=0.05, denoise=False, preview_bit_depth=16)
+    return out, r
+
+
+@pytest.fixture(scope="module")
+def sphere_close_up(sphere_bundle, fast_lut, tmp_path_factory):
+    """The same render as ``sphere_render`` with the sphere filling 0.9 of the frame (:data:`CLOSE_UP`)."""
+    from skinrender.avatar.render import render_avatar
+
+    out = tmp_path_factory.mktemp("sphere_close_up") / "seq"
+    r = render_avatar(sphere_bundle, out, frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False,
+                      amplitude=0.05, denoise=False, preview_bit_depth=16, camera=CLOSE_UP)
     return out, r
 
 
@@ -90,6 +106,12 @@ def test_camera_presets_and_files(tmp_path):
     f.write_text(json.dumps({"yaw_deg": 30, "distance_m": 0.7}))
     v, _ = camera_view(str(f), c, r, 64, 48)
     assert np.linalg.norm(np.asarray(v.origin) - c) == pytest.approx(0.7)
+    v, info = camera_view({"yaw_deg": 45, "fill": 0.9}, c, r, 64, 48)     # a closer orbit: the sphere spans 0.9
+    d = np.linalg.norm(np.asarray(v.origin) - c)
+    assert 2 * np.degrees(np.arcsin(r / d)) == pytest.approx(0.9 * v.fov_deg, rel=1e-9) and info["fill"] == 0.9
+    for bad in (0.0, 1.5, "0.9"):
+        with pytest.raises(SkinrenderError, match="'fill' must be a number"):
+            camera_view({"fill": bad}, c, r, 64, 48)
     f.write_text(json.dumps({"yaw": 30}))
     with pytest.raises(SkinrenderError, match="unknown key"):
         camera_view(str(f), c, r, 64, 48)
@@ -255,7 +277,7 @@ def test_render_avatar_on_the_scan_at_low_resolution(james_bundle, tmp_path):
 
     out = tmp_path / "james"
     r = render_avatar(james_bundle, out, frames=6, fps=6, bpm=60, spp=4, resolution=(64, 64), progress=False,
-                      amplitude=0.05, camera="three-quarter")
+                      amplitude=0.05, camera={**CLOSE_UP, "yaw_deg": 45.0})     # the three-quarter preset, closer
     aov, _ = read_exr(out / "aovs.exr")
     skin = (aov["hit"] > 0) & (aov["skin_mask"] > 0.9)
     assert aov["hit"].mean() > 0.3 and skin.sum() > 200       # the face fills the frame
@@ -265,7 +287,7 @@ def test_render_avatar_on_the_scan_at_low_resolution(james_bundle, tmp_path):
     assert np.isfinite(lin).all()
 
 
-def test_rendered_non_skin_colour_is_the_texture_colour(sphere_render, sphere_bundle):
+def test_rendered_non_skin_colour_is_the_texture_colour(sphere_close_up, sphere_bundle):
     """The sphere's blue patch is not skin: rendered (linear EXR and preview) its chromaticity is the texture's
     (sRGB-decoded, IEC 61966-2-1), as a diffuse surface under the white-balanced D65 light must show."""
     import av
@@ -275,7 +297,7 @@ def test_rendered_non_skin_colour_is_the_texture_colour(sphere_render, sphere_bu
     from skinrender.colorimetry import decode_srgb
     from skinrender.io.exr import read_exr
 
-    out, _ = sphere_render
+    out, _ = sphere_close_up
     aov, _ = read_exr(out / "aovs.exr")
     patch = (aov["hit"] > 0) & (aov["skin_mask"] < 0.01)
     assert patch.sum() >= 10
@@ -331,7 +353,7 @@ def test_denoised_exr_frames_on_request_keep_the_pulse(sphere_bundle, fast_lut, 
     from skinrender.avatar.render import render_avatar, tone_map
     from skinrender.io.exr import read_exr
 
-    kw = dict(frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False, amplitude=0.05)
+    kw = dict(frames=8, fps=8, bpm=60, spp=4, resolution=(40, 40), progress=False, amplitude=0.05, camera=CLOSE_UP)
     raw = render_avatar(sphere_bundle, tmp_path / "raw", **kw)
     den = render_avatar(sphere_bundle, tmp_path / "den", denoise_frames=True, preview_bit_depth=16, **kw)
     assert "Open Image Denoise" in den["exr_denoised"] and den["sidecar"]["parameters"]["denoised"]
