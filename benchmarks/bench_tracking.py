@@ -75,8 +75,8 @@ def end_to_end(video: Path, folder: Path) -> dict:
     out = {}
     for track in ("off", "face", "off", "face"):  # the second pair: after every model is loaded and warm
         t0 = time.perf_counter()
-        side = animate(video, folder / f"{track}.mkv", AnimateOptions(heart_rate_bpm=80, track=track, overwrite=True),
-                       progress=False)
+        opts = AnimateOptions(heart_rate_bpm=80, track=track, overwrite=True, bit_depth=16)   # the exact master
+        side = animate(video, folder / f"{track}.mkv", opts, progress=False)
         out[track] = (time.perf_counter() - t0, side["timing_s"])
     return out
 
@@ -113,7 +113,7 @@ def main():
         from skinrender.post.animate import AnimateOptions, animate
 
         iio.imwrite(photo, image.astype(np.uint8))
-        animate(photo, Path(d) / "still.mkv", AnimateOptions(heart_rate_bpm=80, duration_s=3.0), progress=False)
+        animate(photo, Path(d) / "still.mkv", AnimateOptions(heart_rate_bpm=80, duration_s=3.0, bit_depth=16), progress=False)
         clips = {"tracked": Path(d) / "face.mkv", "fixed": Path(d) / "off.mkv", "still": Path(d) / "still.mkv"}
         f = tracking_figures(clips, video, params, face.center_xy, image)
         print(f"unwarped amplitude map vs the still photo's: correlation {f['map_corr']['tracked']:.3f} tracked, "

@@ -6,7 +6,7 @@ pixels" are the patch, and their mean green is the sidecar's reference green ``G
 
 Tolerances, measured and justified:
 
-* **16-bit quantisation** (:data:`QUANT_CODE`): the clips are FFV1 16-bit, each stored value within 0.5/257 code value
+* **16-bit quantisation** (:data:`QUANT_CODE`): the clips are 16-bit FFV1 masters (``bit_depth=16``), each stored value within 0.5/257 code value
   of the composed one, so a peak-to-peak is exact to 1/257 code value (0.0039; about 0.65 % of the ~0.6 code-value
   swing of these faces).  The additive form adds the same change to every pixel of an 8-bit photo (a whole multiple of
   1/257), so all pixels round alike: measured error 0.11 % of the prediction (type II face), inside this bound.
@@ -31,7 +31,9 @@ from skinrender.post.compose import PAPER_GAMMA
 QUANT_CODE = 1.0 / 257.0   # peak-to-peak resolution of a 16-bit clip, in 8-bit code values
 AGREE_REL = 0.01           # compact vs physical, relative
 GREEN = 120.0              # both synthetic faces: the same green level, so only the skin type differs
-CLIP = dict(duration_s=2.0, fps=15.0, heart_rate_bpm=72.0)
+#: bit_depth=16: the 16-bit master, whose exact values these checks read (the 8-bit default is dithered:
+#: tests/io/test_media_bit_depth.py).
+CLIP = dict(duration_s=2.0, fps=15.0, heart_rate_bpm=72.0, bit_depth=16)
 
 
 def _face(folder, skin_type, shade=0.15):
@@ -119,7 +121,7 @@ def test_gamma_015_is_the_papers_literal_setting(light_face, tmp_path, capsys):
     photo, mask_file, mask = light_face
     out = tmp_path / "paper.mkv"
     assert main(["animate", str(photo), "-o", str(out), "--mask", str(mask_file), "--gamma", "0.15", "--duration", "2",
-                 "--fps", "15", "--quiet"]) == 0
+                 "--fps", "15", "--bit-depth", "16", "--quiet"]) == 0
     assert "gamma 0.15 " in capsys.readouterr().out
     side = json.loads((tmp_path / "paper.json").read_text())
     assert side["gamma"] == 0.15 and side["amplitude"]["calibrated"] is False and side["amplitude"]["rule"] == "--gamma"
@@ -239,7 +241,8 @@ def test_astronaut_default_amplitude(astronaut_png, tmp_path):
     sides, pp = {}, {}
     for name, color in (("compact", None), ("physical", "physical")):
         out = tmp_path / f"{name}.mkv"
-        sides[name] = animate(astronaut_png, out, AnimateOptions(color=color, duration_s=1.0, fps=15.0), progress=False)
+        sides[name] = animate(astronaut_png, out, AnimateOptions(color=color, duration_s=1.0, fps=15.0, bit_depth=16),
+                              progress=False)
         mask, _ = mask_from_file(tmp_path / f"{name}.mask.png", (512, 512))
         frames = np.stack([f[..., 1] for f in read_video_frames(out)]).astype(np.float64)
         pp[name] = np.ptp(frames, axis=0)

@@ -57,7 +57,10 @@ def moving_clips(moving_astronaut, astronaut_png, tmp_path_factory):
     out = {}
     for name, src, track in (("tracked", path, "face"), ("fixed", path, "off"), ("still", astronaut_png, "face")):
         out[name] = d / f"{name}.mkv"
-        animate(src, out[name], AnimateOptions(heart_rate_bpm=80, track=track, duration_s=3.0), progress=False)
+        # bit_depth=16: the 16-bit master, whose added pulse these figures read pixel by pixel (the 8-bit default
+        # adds its dither noise to every pixel: tests/io/test_media_bit_depth.py)
+        animate(src, out[name], AnimateOptions(heart_rate_bpm=80, track=track, duration_s=3.0, bit_depth=16),
+                progress=False)
     return out
 
 
@@ -95,7 +98,7 @@ def test_frames_without_a_face_get_no_pulse(tmp_path, astronaut, face):
     video = write_lossless_video(tmp_path / "leaves.mkv", warp_frames(small, params, face.center_xy / 2), fps)
     out = tmp_path / "leaves_out.mkv"
     with pytest.warns(UserWarning, match=r"no face in 30 of 150 frames .*frames 60-89"):
-        side = animate(video, out, AnimateOptions(heart_rate_bpm=75), progress=False)
+        side = animate(video, out, AnimateOptions(heart_rate_bpm=75, bit_depth=16), progress=False)   # exact values
     assert side["track"]["no_face_frames"] == list(range(60, 90))
     w = np.array(side["frames"]["pulse_weight"])
     assert np.all(w[60:90] == 0) and w[:50].min() > 0.95 and w[100:].min() > 0.95
