@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from skinrender.errors import SkinrenderError
+from skinrender.io.text import read_capped_text
 
 __all__ = ["MOTION_PRESETS", "POSE_COLUMNS", "pose_table", "pose_matrices", "head_motion", "motion_label",
            "is_moving"]
@@ -71,22 +72,12 @@ _USE = f"use {', '.join(POSE_COLUMNS)} (and optionally frame, t_s)"
 
 def _csv_text(path: Path) -> str:
     """The CSV file's text: at most :data:`MAX_CSV_BYTES`, UTF-8 without NUL bytes."""
-    try:
-        with path.open("rb") as fh:
-            raw = fh.read(MAX_CSV_BYTES + 1)
-    except OSError as exc:
-        raise SkinrenderError(f"cannot read the motion CSV '{path}' ({exc.strerror}); check the path") from None
-    if len(raw) > MAX_CSV_BYTES:
-        raise SkinrenderError(f"the motion CSV '{path}' is larger than {MAX_CSV_BYTES >> 20} MiB; give one row of "
-                              "poses per frame")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = "\0"
-    if "\0" in text:
-        raise SkinrenderError(f"the motion CSV '{path}' is not a UTF-8 text file; give a CSV file with a header "
-                              f"row ({', '.join(POSE_COLUMNS)}) and one row per frame")
-    return text
+    return read_capped_text(
+        path, MAX_CSV_BYTES, encoding="utf-8-sig",
+        unreadable=lambda why: f"cannot read the motion CSV '{path}' ({why}); check the path",
+        too_large=f"the motion CSV '{path}' is larger than {MAX_CSV_BYTES >> 20} MiB; give one row of poses per frame",
+        not_text=f"the motion CSV '{path}' is not a UTF-8 text file; give a CSV file with a header row "
+                 f"({', '.join(POSE_COLUMNS)}) and one row per frame")
 
 
 def _csv_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from skinrender.errors import SkinrenderError
+from skinrender.io.text import read_capped_text
 
 __all__ = ["SCHEMA_FILE", "AXES", "AVATAR_AXES", "PHOTO_AXES", "SKIN_TYPE_AS_IS", "Source", "Manifest",
            "load_manifest", "check_manifest", "axis_values", "schema_path", "file_sha256"]
@@ -135,25 +136,20 @@ def _show(value, limit: int = 80) -> str:
 
 def _text(path: Path) -> str:
     """The manifest's bytes as text: a file, at most :data:`MAX_MANIFEST_BYTES`, UTF-8 without NUL bytes."""
+    def unreadable(why: str) -> str:
+        return f"manifest '{path}' cannot be read ({why}); check the path and its permissions"
+
     try:
-        if not path.is_file():
-            raise SkinrenderError(f"manifest '{path}' does not exist or is not a file")
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_MANIFEST_BYTES + 1)
-    except (OSError, ValueError) as exc:
-        raise SkinrenderError(f"manifest '{path}' cannot be read ({getattr(exc, 'strerror', None) or 'bad path'}); "
-                              "check the path and its permissions") from None
-    if len(raw) > MAX_MANIFEST_BYTES:
-        raise SkinrenderError(f"manifest '{path}' is larger than {MAX_MANIFEST_BYTES >> 20} MiB; a manifest lists "
-                              "sources and axes, not data")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        text = None
-    if text is None or "\x00" in text:
-        raise SkinrenderError(f"manifest '{path}' is not a text file (binary, or not UTF-8); give a YAML or JSON "
-                              "manifest")
-    return text
+        is_file = path.is_file()
+    except (OSError, ValueError):          # e.g. a NUL byte in the path
+        raise SkinrenderError(unreadable("bad path")) from None
+    if not is_file:
+        raise SkinrenderError(f"manifest '{path}' does not exist or is not a file")
+    return read_capped_text(
+        path, MAX_MANIFEST_BYTES, unreadable=unreadable,
+        too_large=f"manifest '{path}' is larger than {MAX_MANIFEST_BYTES >> 20} MiB; a manifest lists sources and "
+                  "axes, not data",
+        not_text=f"manifest '{path}' is not a text file (binary, or not UTF-8); give a YAML or JSON manifest")
 
 
 def _read(path: Path) -> object:
